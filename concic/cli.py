@@ -1,0 +1,51 @@
+"""The ``concic`` command: one subcommand module per job under ``concic.commands``.
+
+Each command module exposes ``register(subparsers)``, which adds its parser and
+sets ``handler``; heavy imports (MuJoCo, rerun) happen inside handlers so that
+``concic --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from concic import __version__
+from concic.errors import InputError, SimulationError
+
+COMMAND_MODULES = (
+    "concic.commands.vehicles",
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="concic",
+        description="Path-tracking testbed for automated vehicles (MuJoCo + analytical models).",
+    )
+    parser.add_argument("--version", action="version", version=f"concic {__version__}")
+    subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for module_name in COMMAND_MODULES:
+        importlib.import_module(module_name).register(subparsers)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.handler(args) or 0)
+    except InputError as err:
+        print(f"concic: error: {err}", file=sys.stderr)
+        return 2
+    except SimulationError as err:
+        print(f"concic: {err}", file=sys.stderr)
+        return 3
+    except KeyboardInterrupt:
+        print("concic: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
