@@ -1,0 +1,347 @@
+"""Rerun recordings of a run: one ``.rrd`` per run on the ``sim_time`` timeline.
+
+Logging every physics step with ``rr.log`` costs 160-500 us a step
+(tyre-forces-notes.md), so the runner keeps its arrays in numpy and hands the
+recorder large blocks, which it sends with ``send_columns``. The file is
+written as the run goes, so an interrupted or diverged run still leaves a
+readable recording.
+
+Entity layout (also what ``read_series`` returns):
+
+- ``series/<group>/<name>``: one scalar per entity at physics (or control) rate,
+  e.g. ``series/errors/offset_m``, ``series/tyres/wheel_load_n/front``.
+- ``world/path`` (static line), ``world/trace`` (one point per 3D frame),
+  ``world/vehicle`` (pose), ``world/vehicle/body`` (roll) and
+  ``world/vehicle/wheels/<wheel>`` (steer or caster swivel) with static
+  geometry children.
+- ``meta/scenario``, ``meta/vehicle``, ``meta/provenance``: static text.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+TIMELINE = "sim_time"
+SERIES_ROOT = "series"
+
+
+def _quat_z(angle: np.ndarray) -> np.ndarray:
+    """Quaternions (x, y, z, w) of rotations about Z."""
+    half = 0.5 * np.asarray(angle, dtype=float)
+    zeros = np.zeros_like(half)
+    return np.stack([zeros, zeros, np.sin(half), np.cos(half)], axis=-1)
+
+
+def _quat_x(angle: np.ndarray) -> np.ndarray:
+    half = 0.5 * np.asarray(angle, dtype=float)
+    zeros = np.zeros_like(half)
+    return np.stack([np.sin(half), zeros, zeros, np.cos(half)], axis=-1)
+
+
+@dataclass(frozen=True)
+class WheelPart:
+    name: str
+    x_m: float
+    y_m: float
+    radius_m: float
+    width_m: float
+    steer_signal: str | None  # "front_steer_rad" / "rear_steer_rad" or None
+    caster: bool
+    trail_m: float = 0.0
+
+
+@dataclass(frozen=True)
+class VehicleGeometry:
+    """What the 3D view draws: a body box and the wheels, in the body frame.
+
+    Built from the MuJoCo model's geoms when the plant offers them
+    (``plant.geometry()``), otherwise from the ``Vehicle`` parameters.
+    """
+
+    body_size_m: tuple[float, float, float]
+    body_center_m: tuple[float, float, float]
+    roll_axis_height_m: float
+    wheels: tuple[WheelPart, ...]
+
+    @classmethod
+    def from_vehicle(cls, vehicle) -> VehicleGeometry:  # noqa: ANN001 - concic.vehicles.Vehicle
+        clearance = 0.5 * vehicle.wheel_radius_m
+        roll_axis_z = max(0.0, vehicle.cg_height_m - vehicle.roll_arm_m)
+        centre_z = clearance + 0.5 * vehicle.body_height_m - roll_axis_z
+        wheels = []
+        for w in vehicle.wheels():
+            signal = None
+            if w.steered is not None:
+                signal = f"{w.steered.value}_steer_rad"
+            wheels.append(
+                WheelPart(
+                    name=w.name,
+                    x_m=w.x_m,
+                    y_m=w.y_m,
+                    radius_m=w.radius_m,
+                    width_m=0.4 * w.radius_m,
+                    steer_signal=signal,
+                    caster=w.caster,
+                    trail_m=vehicle.caster_trail_m if w.caster else 0.0,
+                )
+            )
+        return cls(
+            body_size_m=(vehicle.body_length_m, vehicle.body_width_m, vehicle.body_height_m),
+            body_center_m=(0.0, 0.0, centre_z),
+            roll_axis_height_m=roll_axis_z,
+            wheels=tuple(wheels),
+        )
+
+
+class RunRecorder:
+    """Buffers a run's arrays and streams them to ``run.rrd`` with ``send_columns``."""
+
+    def __init__(
+        self,
+        rrd_path: str | Path,
+        *,
+        recording_name: str,
+        geometry: VehicleGeometry | None = None,
+        record_3d_hz: float = 50.0,
+        recording_id: str | None = None,
+    ) -> None:
+        import rerun as rr
+
+        self._rr = rr
+        self.path = Path(rrd_path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.rec = rr.RecordingStream("concic", recording_id=recording_id or recording_name)
+        self.rec.save(str(self.path), default_blueprint=_blueprint(geometry))
+        self.rec.send_recording_name(recording_name)
+        self.geometry = geometry
+        self.frame_period_s = 1.0 / record_3d_hz
+        self._last_slot = -1.0
+        self._closed = False
+        if geometry is not None:
+            self._log_geometry(geometry)
+
+    # --- static -----------------------------------------------------------------
+    def log_text(self, entity: str, text: str, markdown: bool = False) -> None:
+        media = self._rr.MediaType.MARKDOWN if markdown else self._rr.MediaType.TEXT
+        self.rec.log(entity, self._rr.TextDocument(text, media_type=media), static=True)
+
+    def log_path(self, xy: np.ndarray) -> None:
+        xyz = np.column_stack([xy, np.full(len(xy), 0.002)])
+        self.rec.log(
+            "world/path",
+            self._rr.LineStrips3D([xyz], colors=[(90, 160, 255)], radii=0.01),
+            static=True,
+        )
+
+    def _log_geometry(self, geo: VehicleGeometry) -> None:
+        rr = self._rr
+        self.rec.log(
+            "world/vehicle/body/box",
+            rr.Boxes3D(
+                centers=[geo.body_center_m],
+                half_sizes=[tuple(0.5 * s for s in geo.body_size_m)],
+                colors=[(200, 200, 210, 120)],
+                fill_mode="solid",
+            ),
+            static=True,
+        )
+        for w in geo.wheels:
+            base = f"world/vehicle/wheels/{w.name}"
+            self.rec.log(
+                f"{base}/tyre",
+                rr.Transform3D(
+                    translation=(-w.trail_m, 0.0, 0.0),
+                    rotation=rr.RotationAxisAngle(axis=(1.0, 0.0, 0.0), degrees=90.0),
+                ),
+                static=True,
+            )
+            self.rec.log(
+                f"{base}/tyre",
+                rr.Cylinders3D(
+                    lengths=[w.width_m],
+                    radii=[w.radius_m],
+                    colors=[(40, 40, 40) if not w.caster else (120, 90, 60)],
+                    fill_mode="solid",
+                ),
+                static=True,
+            )
+
+    # --- time series --------------------------------------------------------------
+    def send_series(self, times_s: np.ndarray, columns: Mapping[str, np.ndarray]) -> None:
+        """Send one block of scalar series: ``columns`` maps an entity under ``series/``.
+
+        Call it with large blocks (seconds of simulated time): each call costs
+        a fixed fraction of a millisecond per entity, whatever its length.
+        """
+        rr = self._rr
+        times_s = np.asarray(times_s, dtype=float)
+        if times_s.size == 0:
+            return
+        index = [rr.TimeColumn(TIMELINE, duration=times_s)]
+        for name, values in columns.items():
+            self.rec.send_columns(
+                f"{SERIES_ROOT}/{name}",
+                indexes=index,
+                columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=float)),
+            )
+
+    def send_frames(self, times_s: np.ndarray, signals: np.ndarray, names: Sequence[str]) -> None:
+        """Send 3D frames, decimated to ``record_3d_hz``, from a block of plant signals."""
+        if self.geometry is None or len(times_s) == 0:
+            return
+        times_s = np.asarray(times_s, dtype=float)
+        slot = np.floor(times_s / self.frame_period_s + 1e-9)
+        keep = np.concatenate([[slot[0] > self._last_slot], slot[1:] > slot[:-1]])
+        if not np.any(keep):
+            return
+        self._last_slot = float(slot[-1])
+        self._send_frames(times_s[keep], np.asarray(signals)[keep], list(names))
+
+    def _send_frames(self, t: np.ndarray, rows: np.ndarray, names: list[str]) -> None:
+        rr = self._rr
+        col = {n: i for i, n in enumerate(names)}
+
+        def sig(name: str) -> np.ndarray:
+            return rows[:, col[name]] if name in col else np.zeros(len(rows))
+
+        index = [rr.TimeColumn(TIMELINE, duration=t)]
+        x, y, yaw = sig("x_m"), sig("y_m"), sig("yaw_rad")
+        translation = np.column_stack([x, y, np.zeros_like(x)])
+        self.rec.send_columns(
+            "world/vehicle",
+            indexes=index,
+            columns=rr.Transform3D.columns(translation=translation, quaternion=_quat_z(yaw)),
+        )
+        self.rec.send_columns(
+            "world/trace",
+            indexes=index,
+            columns=rr.Points3D.columns(positions=translation + [0.0, 0.0, 0.004]),
+        )
+        geo = self.geometry
+        assert geo is not None
+        # phi > 0 leans the body toward +W (equations.md): a negative rotation about +U.
+        roll_q = _quat_x(-sig("roll_rad"))
+        self.rec.send_columns(
+            "world/vehicle/body",
+            indexes=index,
+            columns=rr.Transform3D.columns(
+                translation=np.tile([0.0, 0.0, geo.roll_axis_height_m], (len(t), 1)),
+                quaternion=roll_q,
+            ),
+        )
+        u, w, omega = sig("forward_speed_mps"), sig("lateral_speed_mps"), sig("yaw_rate_radps")
+        for wheel in geo.wheels:
+            if wheel.steer_signal is not None:
+                angle = sig(wheel.steer_signal)
+            elif wheel.caster:
+                # a trailing caster points along its contact's velocity
+                moving = np.hypot(u - wheel.y_m * omega, w + wheel.x_m * omega) > 1e-3
+                angle = np.where(
+                    moving, np.arctan2(w + wheel.x_m * omega, u - wheel.y_m * omega), 0.0
+                )
+            else:
+                angle = np.zeros(len(t))
+            pos = np.tile([wheel.x_m, wheel.y_m, wheel.radius_m], (len(t), 1))
+            self.rec.send_columns(
+                f"world/vehicle/wheels/{wheel.name}",
+                indexes=index,
+                columns=rr.Transform3D.columns(translation=pos, quaternion=_quat_z(angle)),
+            )
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self.rec.flush()
+        self.rec.disconnect()
+        self._closed = True
+
+
+def _blueprint(geometry: VehicleGeometry | None):  # noqa: ANN202 - rerun blueprint
+    import rerun.blueprint as rrb
+
+    upto_now = rrb.VisibleTimeRange(
+        TIMELINE,
+        start=rrb.TimeRangeBoundary.infinite(),
+        end=rrb.TimeRangeBoundary.cursor_relative(),
+    )
+    s = SERIES_ROOT
+    plots = rrb.Vertical(
+        rrb.TimeSeriesView(name="path errors", origin=f"/{s}/errors"),
+        rrb.TimeSeriesView(name="steering", origin=f"/{s}/steering"),
+        rrb.Tabs(
+            rrb.TimeSeriesView(name="tyre load", origin=f"/{s}/tyres/wheel_load_n"),
+            rrb.TimeSeriesView(name="slip angle", origin=f"/{s}/tyres/slip_angle_rad"),
+            rrb.TimeSeriesView(name="lateral force", origin=f"/{s}/tyres/lateral_force_n"),
+            rrb.TimeSeriesView(name="speed", origin=f"/{s}/speed"),
+            rrb.TimeSeriesView(name="body", origin=f"/{s}/body"),
+        ),
+    )
+    scene = rrb.Spatial3DView(name="vehicle", origin="/world", time_ranges=[upto_now])
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(
+                scene,
+                rrb.TextDocumentView(name="scenario", origin="/meta/scenario"),
+                row_shares=[3, 1],
+            ),
+            plots,
+            column_shares=[3, 2],
+        ),
+        collapse_panels=False,
+    )
+
+
+# --- reading back ------------------------------------------------------------------
+
+
+def read_series(rrd_path: str | Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Every scalar series in a recording: ``{entity under series/: (time_s, values)}``.
+
+    Read through rerun's own chunk API (``rerun.chunk.RrdReader``): what the
+    file holds, not what the writer meant to write.
+    """
+    import pyarrow as pa
+    from rerun.chunk import RrdReader
+
+    parts: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+    prefix = f"/{SERIES_ROOT}/"
+    for chunk in RrdReader(str(rrd_path)).stream():
+        entity = chunk.entity_path
+        if not entity.startswith(prefix) or chunk.is_static:
+            continue
+        batch = chunk.to_record_batch()
+        names = batch.schema.names
+        if TIMELINE not in names or "Scalars:scalars" not in names:
+            continue
+        t_col = batch.column(names.index(TIMELINE))
+        t_ns = t_col.cast(pa.int64()).to_numpy(zero_copy_only=False)
+        scalars = batch.column(names.index("Scalars:scalars"))
+        values = scalars.flatten().to_numpy(zero_copy_only=False)
+        if len(values) != len(t_ns):  # one scalar per row is this recorder's layout
+            raise ValueError(f"{entity}: expected one scalar per row")
+        parts.setdefault(entity[len(prefix) :], []).append((t_ns, values))
+    out = {}
+    for name, blocks in parts.items():
+        t_ns = np.concatenate([b[0] for b in blocks])
+        values = np.concatenate([b[1] for b in blocks])
+        order = np.argsort(t_ns, kind="stable")
+        out[name] = (t_ns[order] * 1e-9, values[order])
+    return out
+
+
+def read_static_text(rrd_path: str | Path, entity: str) -> str | None:
+    """The text of a static ``TextDocument`` (e.g. ``meta/scenario``), or None."""
+    from rerun.chunk import RrdReader
+
+    for chunk in RrdReader(str(rrd_path)).stream():
+        if chunk.entity_path != f"/{entity.strip('/')}":
+            continue
+        batch = chunk.to_record_batch()
+        if "TextDocument:text" in batch.schema.names:
+            col = batch.column(batch.schema.names.index("TextDocument:text"))
+            return col.flatten()[0].as_py()
+    return None
