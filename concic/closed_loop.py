@@ -185,7 +185,7 @@ def simulate(
     n_sub = steps_per_control(control_dt_s, plant.physics_dt_s)
     if not (math.isfinite(duration_s) and duration_s > 0.0):
         raise InputError("closed loop", "duration_s", f"must be > 0, got {duration_s!r}")
-    n_steps = int(math.floor(duration_s / control_dt_s + 1e-9))
+    n_steps = math.floor(duration_s / control_dt_s + 1e-9)
     names = signal_names(tuple(plant.wheel_names))
     buffer = np.empty((n_sub, len(names))) if hooks.physics_rows else None
 

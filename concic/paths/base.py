@@ -211,7 +211,7 @@ class Path:
 
     def sample(self, spacing_m: float = 0.05) -> np.ndarray:
         """(n, 4) array of s, x, y, heading for plotting and export."""
-        n = max(int(math.ceil(self.length_m / spacing_m)), 1)
+        n = max(math.ceil(self.length_m / spacing_m), 1)
         rows = []
         for s in np.linspace(0.0, self.length_m, n + 1):
             x, y, th, _ = self._state(float(s))

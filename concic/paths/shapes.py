@@ -60,7 +60,7 @@ def from_pieces(
     s_all, x_all, y_all, th_all, k_all = [0.0], [0.0], [0.0], [th0], [pieces[0].k_start_per_m]
     s0 = x0 = y0 = 0.0
     for piece in pieces:
-        n = max(int(math.ceil(piece.length_m / spacing_m)), 1)
+        n = max(math.ceil(piece.length_m / spacing_m), 1)
         h = piece.length_m / n
         dk = (piece.k_end_per_m - piece.k_start_per_m) / piece.length_m
 
@@ -107,7 +107,7 @@ def from_parametric(
 
     coarse = np.linspace(t_start, t_end, 201)
     length = arc_lengths(coarse)[-1]
-    n = max(int(math.ceil(length / spacing_m)), 2)
+    n = max(math.ceil(length / spacing_m), 2)
     t = np.linspace(t_start, t_end, n + 1)
     s = arc_lengths(t)
     x, y, dx, dy, ddx, ddy = curve(t)
