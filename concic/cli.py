@@ -17,6 +17,7 @@ from concic.errors import InputError, SimulationError
 COMMAND_MODULES = (
     "concic.commands.vehicles",
     "concic.commands.characterize",
+    "concic.commands.loci",
 )
 
 
