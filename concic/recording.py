@@ -68,7 +68,7 @@ class VehicleGeometry:
     wheels: tuple[WheelPart, ...]
 
     @classmethod
-    def from_vehicle(cls, vehicle) -> VehicleGeometry:  # noqa: ANN001 - concic.vehicles.Vehicle
+    def from_vehicle(cls, vehicle) -> VehicleGeometry:
         clearance = 0.5 * vehicle.wheel_radius_m
         roll_axis_z = max(0.0, vehicle.cg_height_m - vehicle.roll_arm_m)
         centre_z = clearance + 0.5 * vehicle.body_height_m - roll_axis_z
@@ -219,7 +219,7 @@ class RunRecorder:
         self.rec.send_columns(
             "world/trace",
             indexes=index,
-            columns=rr.Points3D.columns(positions=translation + [0.0, 0.0, 0.004]),
+            columns=rr.Points3D.columns(positions=translation + np.array([0.0, 0.0, 0.004])),
         )
         geo = self.geometry
         assert geo is not None
@@ -260,7 +260,7 @@ class RunRecorder:
         self._closed = True
 
 
-def _blueprint(geometry: VehicleGeometry | None):  # noqa: ANN202 - rerun blueprint
+def _blueprint(geometry: VehicleGeometry | None):
     import rerun.blueprint as rrb
 
     upto_now = rrb.VisibleTimeRange(

@@ -1,0 +1,83 @@
+"""Figures of one run, drawn like the thesis's figures 7.3-7.7 (matplotlib, Agg).
+
+``offset.png``, ``orientation_error.png`` and ``steering.png`` against time
+(figure 7.7 a-c), and ``trajectory.png``: the path and the trace in the plane.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+def _figure(title: str, ylabel: str):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 3.6), dpi=110)
+    ax.set_title(title)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel(ylabel)
+    ax.grid(True, alpha=0.3)
+    return fig, ax
+
+
+def _save(fig: Any, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def write_figures(result: Any, run_dir: Path) -> list[Path]:
+    """Write the run's figures into ``run_dir``; returns their paths."""
+    t = result.time_s
+    label = f"{result.scenario.controller.name} on {result.scenario.plant}"
+    out = []
+
+    fig, ax = _figure(f"Offset e_d ({result.scenario.name})", "offset e_d (m)")
+    ax.plot(t, result.offset_m, label=label)
+    ax.axhline(0.0, color="k", lw=0.6)
+    ax.legend(loc="best")
+    out.append(_save(fig, run_dir / "offset.png"))
+
+    fig, ax = _figure("Orientation error e_theta", "e_theta (rad)")
+    ax.plot(t, result.heading_error_rad, label=label)
+    ax.axhline(0.0, color="k", lw=0.6)
+    ax.legend(loc="best")
+    out.append(_save(fig, run_dir / "orientation_error.png"))
+
+    fig, ax = _figure("Steering angle", "steering angle (rad)")
+    for name, style in (("front_steer_rad", "-"), ("rear_steer_rad", "--")):
+        if name in result.signal_names:
+            values = result.signal(name)
+            if np.any(values != 0.0):
+                ax.plot(t, values, style, label=name.replace("_steer_rad", ""))
+    if "wheel_speed_radps/drive_left" in result.signal_names:
+        ax.set_ylabel("wheel speed (rad/s)")
+        for w in ("drive_left", "drive_right"):
+            ax.plot(t, result.signal(f"wheel_speed_radps/{w}"), label=w)
+    ax.axhline(0.0, color="k", lw=0.6)
+    ax.legend(loc="best")
+    out.append(_save(fig, run_dir / "steering.png"))
+
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.0, 6.0), dpi=110)
+    ax.plot(result.path_xy[:, 0], result.path_xy[:, 1], "--", color="tab:blue", label="path")
+    ax.plot(result.signal("x_m"), result.signal("y_m"), color="tab:red", label="trace (CG)")
+    ax.plot(result.signal("x_m")[:1], result.signal("y_m")[:1], "o", color="tab:red")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("X (m)")
+    ax.set_ylabel("Y (m)")
+    ax.set_title(f"Path and trace ({result.status})")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best")
+    out.append(_save(fig, run_dir / "trajectory.png"))
+    return out
