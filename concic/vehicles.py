@@ -458,9 +458,8 @@ def _coerce(source: str, name: str, value: Any) -> Any:
             raise InputError(source, name, f"must be true or false, got {value!r}")
         return value
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise InputError(
-            source, name, f"must be {_describe(_RANGES[name])}, got {type(value).__name__} {value!r}"
-        )
+        got = f"{type(value).__name__} {value!r}"
+        raise InputError(source, name, f"must be {_describe(_RANGES[name])}, got {got}")
     return float(value)
 
 
@@ -516,14 +515,14 @@ def resolve_vehicle(spec: str, overrides: Mapping[str, Any] | None = None) -> Ve
         vehicle = load_vehicle_file(spec)
         source = spec
     else:
-        raise InputError(
-            "--vehicle", "vehicle", f"unknown preset or file {spec!r}; presets: {', '.join(PRESETS)}"
-        )
+        presets = ", ".join(PRESETS)
+        raise InputError("--vehicle", "vehicle", f"unknown preset or file {spec!r}; presets: {presets}")
     if overrides:
         values = {f: getattr(vehicle, f) for f in _FIELD_TYPES}
         unknown = sorted(set(overrides) - set(_FIELD_TYPES))
         if unknown:
-            raise InputError(source, unknown[0], "unknown field; allowed: " + ", ".join(_FIELD_TYPES))
+            allowed = ", ".join(_FIELD_TYPES)
+            raise InputError(source, unknown[0], "unknown field; allowed: " + allowed)
         for name, value in overrides.items():
             values[name] = _coerce(source, name, value)
         try:
