@@ -516,7 +516,8 @@ def resolve_vehicle(spec: str, overrides: Mapping[str, Any] | None = None) -> Ve
         source = spec
     else:
         presets = ", ".join(PRESETS)
-        raise InputError("--vehicle", "vehicle", f"unknown preset or file {spec!r}; presets: {presets}")
+        message = f"unknown preset or file {spec!r}; presets: {presets}"
+        raise InputError("--vehicle", "vehicle", message)
     if overrides:
         values = {f: getattr(vehicle, f) for f in _FIELD_TYPES}
         unknown = sorted(set(overrides) - set(_FIELD_TYPES))
