@@ -1,0 +1,87 @@
+"""A tiny kinematic bicycle plant (CG reference) for closed-loop tests of controllers.
+
+Used only where an independent, transparent plant is wanted: no slip, the
+rear axle moves along the body axis, optional first-order steering lag. Explicit
+Euler at the physics step, so a test can check the runner against its own
+closed form without going through ``concic.plants``.
+"""
+
+from __future__ import annotations
+
+import math
+
+from concic.types import Pose2D, SteerCommand, VehicleState, WheelSpeedCommand, state_to_row
+
+
+class KinematicStandIn:
+    def __init__(self, vehicle, physics_dt_s=0.001, steer_lag_s=0.0):
+        self.v = vehicle
+        self._dt = physics_dt_s
+        self.tau = steer_lag_s
+        self.wheel_names = ()
+
+    @property
+    def physics_dt_s(self):
+        return self._dt
+
+    def reset(self, pose: Pose2D, speed_mps: float) -> VehicleState:
+        self.t = 0.0
+        self.x, self.y, self.psi = pose.x_m, pose.y_m, pose.yaw_rad
+        self.speed = speed_mps
+        self.df = self.dr = 0.0
+        return self._state(0.0, 0.0)
+
+    def set_disturbance(self, lateral_force_n=0.0, yaw_moment_nm=0.0):
+        pass
+
+    def _rates(self):
+        a, b = self.v.cg_to_front_m, self.v.cg_to_rear_m
+        if isinstance(self.cmd, WheelSpeedCommand):
+            r, d = self.v.wheel_radius_m, self.v.half_track_m
+            vu = 0.5 * r * (self.cmd.left_wheel_radps + self.cmd.right_wheel_radps)
+            om = r * (self.cmd.right_wheel_radps - self.cmd.left_wheel_radps) / (2 * d)
+            return vu, 0.0, om
+        # general two-axle kinematics: lateral velocities at the axles vu*tan(delta)
+        tf, tr = math.tan(self.df), math.tan(self.dr)
+        vu = self.speed
+        om = vu * (tf - tr) / (a + b)
+        vw = vu * tf - a * om
+        return vu, vw, om
+
+    def step(self, command, n_steps=1, out=None):
+        self.cmd = command
+        for k in range(n_steps):
+            if isinstance(command, SteerCommand):
+                lim = self.v.max_steer_rad
+                cf = max(-lim, min(lim, command.front_steer_rad))
+                cr = max(-lim, min(lim, command.rear_steer_rad))
+                if self.tau > 0:
+                    self.df += self._dt * (cf - self.df) / self.tau
+                    self.dr += self._dt * (cr - self.dr) / self.tau
+                else:
+                    self.df, self.dr = cf, cr
+                if command.speed_mps is not None:
+                    self.speed = command.speed_mps
+            vu, vw, om = self._rates()
+            c, s = math.cos(self.psi), math.sin(self.psi)
+            self.x += self._dt * (vu * c - vw * s)
+            self.y += self._dt * (vu * s + vw * c)
+            self.psi += self._dt * om
+            self.t += self._dt
+            if out is not None:
+                # the runner's per-physics-step buffer (concic.types.signal_names layout)
+                out[k] = state_to_row(self._state(vw, om, vu))
+        return self._state(vw, om, vu)
+
+    def _state(self, vw, om, vu=None):
+        return VehicleState(
+            time_s=self.t,
+            x_m=self.x,
+            y_m=self.y,
+            yaw_rad=self.psi,
+            forward_speed_mps=self.speed if vu is None else vu,
+            lateral_speed_mps=vw,
+            yaw_rate_radps=om,
+            front_steer_rad=self.df,
+            rear_steer_rad=self.dr,
+        )
