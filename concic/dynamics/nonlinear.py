@@ -201,3 +201,210 @@ def bicycle3_outputs(t: float, x, u, params: BicycleParams) -> dict:
 
 def bicycle2_outputs(t: float, x, u, params: BicycleParams) -> dict:
     return _bicycle_eval(x, u, params, roll=False)[1]
+
+
+# --- four-wheel model (4.1)-(4.25) ---------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class FourWheelParams:
+    """Parameters of ``four_wheel``: every contact of ``Vehicle.wheels()``.
+
+    Assumptions beyond the thesis (it models four wheels on two axles; these
+    are what the other layouts need):
+
+    * Loads: the contacts are equal vertical springs under a rigid body, so
+      the loads are the minimum-norm solution of vertical force, pitch moment
+      (with the longitudinal transfer ``M a_u h'`` of (4.12)-(4.13)) and roll
+      moment balance. On two axles of two wheels this is exactly (4.12)-(4.13);
+      it also decides how much CONCIC III's casters carry. No lateral load
+      transfer, as in the thesis.
+    * Casters are ideal trailing swivel wheels: massless, with a frictionless
+      swivel. Moment balance about the swivel axis then forces the caster's
+      side force to zero (``trail * F_y = 0``), so a caster carries load and
+      rolling resistance but never a side force, and its contact never slips
+      sideways. Each caster has a swivel angle state gamma (body frame); the
+      contact sits ``trail`` behind the pivot along the wheel heading, and its
+      lateral no-slip condition ``v_lat - trail (Omega + gamma') = 0`` gives
+      ``gamma' = v_lat / trail - Omega`` (v_lat: the pivot's velocity across
+      the caster heading). Driving forward the swivel aligns with the pivot's
+      velocity at rate ``V / trail``; reversing it flips round, as a real caster
+      does. Loads and rolling resistance are applied at the pivot: a force
+      along the heading has the same moment about the CG at the pivot and at
+      the contact. With zero trail the casters are taken as always aligned
+      (no states). ``Vehicle.caster_cornering_stiffness_n_per_rad`` is not used
+      here (a free caster's side force is zero whatever its tyre stiffness).
+    * Wheel inertia (``wheel_inertia=True``, (4.14)-(4.17)): every non-caster
+      wheel has a spin state, ``J omega' = T - r F_x`` with the longitudinal
+      slip force ``F_x = C_x kappa``, ``kappa = (r omega - v_long) /
+      sqrt(v_long^2 + v_eps^2)`` (smooth and finite at standstill); rolling
+      resistance acts on the body at the contact. Without wheel inertia
+      ((4.22)-(4.25)) the tractive effort is ``T / r`` directly.
+    """
+
+    vehicle: Vehicle
+    wheel_inertia: bool = True
+    steer_lag_s: float = 0.0
+    tyre: TyreOptions = field(default_factory=TyreOptions)
+
+    def __post_init__(self) -> None:
+        wheels = self.vehicle.wheels()
+        v = self.vehicle
+        caster = np.array([w.caster for w in wheels])
+        set_ = object.__setattr__  # derived arrays of a frozen dataclass
+        set_(self, "wheel_names", tuple(w.name for w in wheels))
+        set_(self, "caster_mask", caster)
+        set_(self, "x_m", np.array([w.x_m for w in wheels]))
+        set_(self, "y_m", np.array([w.y_m for w in wheels]))
+        set_(self, "radius_m", np.array([w.radius_m for w in wheels]))
+        set_(self, "stiffness", np.array([w.cornering_stiffness_n_per_rad for w in wheels]))
+        set_(self, "front", np.array([w.steered == "front" for w in wheels]))
+        set_(self, "rear", np.array([w.steered == "rear" for w in wheels]))
+        set_(self, "driven", np.flatnonzero([w.driven for w in wheels]))
+        set_(self, "spinning", np.flatnonzero(~caster) if self.wheel_inertia else np.array([], int))
+        swivel = v.caster_trail_m > 0
+        set_(self, "casters", np.flatnonzero(caster) if swivel else np.array([], int))
+        set_(self, "aligned_casters", np.array([], int) if swivel else np.flatnonzero(caster))
+        # Torque per spinning wheel: which input drives it (-1: none).
+        torque_of = {int(w): k for k, w in enumerate(self.driven)}
+        set_(
+            self, "spin_torque_index", np.array([torque_of.get(int(w), -1) for w in self.spinning])
+        )
+        g = np.vstack([np.ones(len(wheels)), self.x_m, self.y_m])
+        pinv = np.linalg.pinv(g)
+        set_(self, "load_static_n", pinv[:, 0] * v.weight_n)
+        set_(self, "load_per_accel", -pinv[:, 1] * v.mass_kg * v.cg_height_m)
+
+
+def four_wheel_state_names(p: FourWheelParams) -> tuple[str, ...]:
+    names = list(STATES_BICYCLE3)
+    names += [f"wheel_speed_radps/{p.wheel_names[i]}" for i in p.spinning]
+    names += [f"caster_angle_rad/{p.wheel_names[i]}" for i in p.casters]
+    if p.steer_lag_s > 0:
+        names += STEER_STATES
+    return tuple(names)
+
+
+def four_wheel_input_names(p: FourWheelParams) -> tuple[str, ...]:
+    torques = [f"drive_torque_nm/{p.wheel_names[i]}" for i in p.driven]
+    return ("front_steer_rad", "rear_steer_rad", *torques, *DISTURBANCE_INPUTS)
+
+
+def _four_wheel_eval(x, u, p: FourWheelParams):
+    v, tyre = p.vehicle, p.tyre
+    x = np.asarray(x, dtype=float)
+    u = np.asarray(u, dtype=float)
+    psi, vu, vw, om, pr, phi = x[I_PSI], x[I_VU], x[I_VW], x[I_OMEGA], x[I_P], x[I_PHI]
+    n_spin, n_cast = len(p.spinning), len(p.casters)
+    spin = x[8 : 8 + n_spin]
+    gamma = x[8 + n_spin : 8 + n_spin + n_cast]
+    lag = p.steer_lag_s > 0
+    i_steer = 8 + n_spin + n_cast
+    d_f, d_r = (x[i_steer], x[i_steer + 1]) if lag else (u[0], u[1])
+    n_drv = len(p.driven)
+    torques = u[2 : 2 + n_drv]
+    f_dist, n_dist = u[2 + n_drv], u[3 + n_drv]
+
+    vcu = vu - p.y_m * om  # contact (or pivot) velocity, body axes
+    vcw = vw + p.x_m * om
+    delta = np.where(p.front, d_f, np.where(p.rear, d_r, 0.0))
+    delta[p.casters] = gamma
+    if len(p.aligned_casters):
+        delta[p.aligned_casters] = np.arctan2(vcw, vcu)[p.aligned_casters]
+    cd, sd = np.cos(delta), np.sin(delta)
+    v_long = vcu * cd + vcw * sd
+    v_lat = -vcu * sd + vcw * cd
+    beta = -np.arctan(v_lat / np.maximum(v_long, tyre.slip_speed_floor_mps))
+    # A free caster's contact never slips sideways and carries no side force
+    # (see FourWheelParams); its pivot's misalignment only drives gamma.
+    beta[p.caster_mask] = 0.0
+    fy = p.stiffness * beta
+    roll_sign = np.tanh(v_long / tyre.rolling_speed_scale_mps)
+
+    fx_drive = np.zeros(len(delta))
+    if p.wheel_inertia:
+        vl = v_long[p.spinning]
+        kappa = (p.radius_m[p.spinning] * spin - vl) / np.sqrt(
+            vl * vl + tyre.longitudinal_slip_speed_mps**2
+        )
+        fx_drive[p.spinning] = tyre.longitudinal_stiffness_ratio * p.stiffness[p.spinning] * kappa
+    else:
+        fx_drive[p.driven] = torques / p.radius_m[p.driven]
+
+    # Loads N = N0 + N1 a_u, affine in a_u through the rolling resistance: solve exactly.
+    m, f_r = v.mass_kg, v.rolling_resistance
+    n0, n1 = p.load_static_n, p.load_per_accel
+    fu0 = np.sum((fx_drive - f_r * n0 * roll_sign) * cd - fy * sd)
+    dfu_da = -f_r * np.sum(n1 * roll_sign * cd)
+    a_u = fu0 / (m - dfu_da)
+    load = np.maximum(n0 + n1 * a_u, 0.0)
+    fx = fx_drive - f_r * load * roll_sign
+    fu_i = fx * cd - fy * sd
+    fw_i = fx * sd + fy * cd
+    f_u = float(np.sum(fu_i))  # (4.1) / (4.22)
+    f_w = float(np.sum(fw_i)) + f_dist  # (4.2) / (4.23)
+    n_z = float(np.sum(p.x_m * fw_i - p.y_m * fu_i)) + n_dist  # (4.3) / (4.24)
+
+    ms_h, i_x = v.sprung_mass_kg * v.roll_arm_m, v.roll_inertia_kgm2
+    r_roll = (
+        -v.roll_damping_nms_per_rad * pr + (ms_h * GRAVITY_MPS2 - v.roll_stiffness_nm_per_rad) * phi
+    )
+    det = m * i_x - ms_h * ms_h
+    a_w = (i_x * f_w - ms_h * r_roll) / det  # (4.2)+(4.4) solved for V_w' + V_u Omega and p'
+    p_dot = (m * r_roll - ms_h * f_w) / det
+
+    parts = [
+        np.array(
+            [
+                vu * math.cos(psi) - vw * math.sin(psi),
+                vu * math.sin(psi) + vw * math.cos(psi),
+                om,
+                f_u / m + vw * om,
+                a_w - vu * om,
+                n_z / v.yaw_inertia_kgm2,
+                p_dot,
+                pr,
+            ]
+        )
+    ]
+    if n_spin:
+        t_spin = np.where(
+            p.spin_torque_index >= 0, torques[np.maximum(p.spin_torque_index, 0)], 0.0
+        )
+        parts.append(
+            (t_spin - p.radius_m[p.spinning] * fx_drive[p.spinning]) / v.wheel_inertia_kgm2
+        )
+    if n_cast:
+        parts.append(v_lat[p.casters] / v.caster_trail_m - om)
+    if lag:
+        parts.append(np.array([(u[0] - d_f) / p.steer_lag_s, (u[1] - d_r) / p.steer_lag_s]))
+    wheel_speed = v_long / p.radius_m
+    wheel_speed[p.spinning] = spin
+    aux = {
+        "front_steer_rad": float(d_f),
+        "rear_steer_rad": float(d_r),
+        "lateral_accel_mps2": a_w,
+        "wheel_speed_radps": tuple(wheel_speed),
+        "wheel_load_n": tuple(load),
+        "slip_angle_rad": tuple(beta),
+        "lateral_force_n": tuple(fy),
+    }
+    return np.concatenate(parts), aux
+
+
+def four_wheel(t: float, x, u, params: FourWheelParams) -> np.ndarray:
+    """Four-wheel (every contact) 3-DOF model with roll, (4.1)-(4.21) or (4.22)-(4.25).
+
+    x per ``four_wheel_state_names(params)``, u per ``four_wheel_input_names``.
+    ``params.wheel_inertia`` selects the model with wheel spin inertia
+    (4.1)-(4.21) or without it (4.22)-(4.25). Body equations as ``bicycle3``,
+    with each contact's forces resolved through its own steer angle and its
+    own position, slip angle ``beta_i = delta_i - atan2(V_w + x_i Omega,
+    V_u - y_i Omega)`` (4.9)-(4.10), (4.20)-(4.21).
+    """
+    return _four_wheel_eval(x, u, params)[0]
+
+
+def four_wheel_outputs(t: float, x, u, params: FourWheelParams) -> dict:
+    """Per-contact signals in ``Vehicle.wheels()`` order, steer angles, lateral acceleration."""
+    return _four_wheel_eval(x, u, params)[1]
