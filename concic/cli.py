@@ -18,6 +18,7 @@ COMMAND_MODULES = (
     "concic.commands.vehicles",
     "concic.commands.characterize",
     "concic.commands.loci",
+    "concic.commands.sensitivity",
 )
 
 
