@@ -85,20 +85,13 @@ def linear3(v: Vehicle, speed_mps: float) -> tuple[np.ndarray, np.ndarray]:
     M_s h in E, then solved for x'.
     """
     _check_speed(speed_mps)
-    m, i_z, i_x = v.mass_kg, v.yaw_inertia_kgm2, v.roll_inertia_kgm2
+    m = v.mass_kg
     ms_h = v.sprung_mass_kg * v.roll_arm_m
     a, b = v.cg_to_front_m, v.cg_to_rear_m
     c_f, c_r = v.cornering_stiffness_front_n_per_rad, v.cornering_stiffness_rear_n_per_rad
     k_phi, d_phi = v.roll_stiffness_nm_per_rad, v.roll_damping_nms_per_rad
     y_v, y_r, n_v, n_r = _tyre_terms(v, speed_mps)
-    mass = np.array(
-        [
-            [m, 0.0, ms_h, 0.0],
-            [0.0, i_z, 0.0, 0.0],
-            [ms_h, 0.0, i_x, 0.0],
-            [0.0, 0.0, 0.0, 1.0],
-        ]
-    )
+    mass = _mass_matrix_3dof(v)
     a0 = np.array(
         [
             [y_v, y_r - m * speed_mps, 0.0, 0.0],
@@ -109,6 +102,31 @@ def linear3(v: Vehicle, speed_mps: float) -> tuple[np.ndarray, np.ndarray]:
     )
     b0 = np.array([[c_f, c_r], [a * c_f, -b * c_r], [0.0, 0.0], [0.0, 0.0]])
     return np.linalg.solve(mass, a0), np.linalg.solve(mass, b0)
+
+
+def _mass_matrix_3dof(v: Vehicle) -> np.ndarray:
+    """E of (4.41)-(4.43) over [V_w, Omega, p, phi]: the sprung mass couples V_w' and p'."""
+    ms_h = v.sprung_mass_kg * v.roll_arm_m
+    return np.array(
+        [
+            [v.mass_kg, 0.0, ms_h, 0.0],
+            [0.0, v.yaw_inertia_kgm2, 0.0, 0.0],
+            [ms_h, 0.0, v.roll_inertia_kgm2, 0.0],
+            [0.0, 0.0, 0.0, 1.0],
+        ]
+    )
+
+
+def disturbance_matrix(v: Vehicle, roll: bool) -> np.ndarray:
+    """Input columns of an external lateral force at the CG and a yaw moment.
+
+    Over ``STATES_3DOF`` (``roll=True``) or ``STATES_2DOF``; the force enters
+    (4.41)/(4.44) and the moment (4.42)/(4.45) beside the tyre forces.
+    """
+    if not roll:
+        return np.array([[1.0 / v.mass_kg, 0.0], [0.0, 1.0 / v.yaw_inertia_kgm2]])
+    rhs = np.array([[1.0, 0.0], [0.0, 1.0], [0.0, 0.0], [0.0, 0.0]])
+    return np.linalg.solve(_mass_matrix_3dof(v), rhs)
 
 
 def with_steer_lag(

@@ -15,7 +15,13 @@ Commands:
   resistance feed-forward, the force limited to ``mu M g``) whose tractive
   force is shared equally by the driven wheels; ``drive_torque_nm`` gives one
   torque per driven wheel (``Vehicle.wheels()`` order) and bypasses the loop.
-* ``WheelSpeedCommand``: the differential-drive layout (kinematic plant).
+* ``WheelSpeedCommand``: the differential-drive layout (kinematic plant, and
+  nonlinear4w through per-wheel spin-rate servos).
+
+Plant kinds here: nonlinear4w (``FourWheelPlant``, every contact, wheel spin
+inertia), nonlinear3 / nonlinear2 (``BicyclePlant``), linear3 / linear2
+(``LinearPlant``: linear lateral model at the reset speed, forward speed held
+constant, world pose integrated), kinematic.
 
 Per-wheel signals: bicycle-type plants (nonlinear3, nonlinear2, linear3,
 linear2, steered kinematic) report one value per axle with
@@ -23,7 +29,8 @@ linear2, steered kinematic) report one value per axle with
 force, and its rolling speed ``v_long / r`` as the wheel speed. The kinematic
 plants report zero slip and zero lateral force (their side forces are
 constraint forces, not modelled). The differential-drive kinematic plant
-reports ``("drive_left", "drive_right")``.
+reports ``("drive_left", "drive_right")``; nonlinear4w reports every contact of
+``Vehicle.wheels()``.
 
 Disturbances (``set_disturbance``) act on the dynamic plants; a kinematic
 model cannot slip, so the kinematic plants ignore them.
@@ -42,6 +49,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from concic.dynamics import kinematic as kin
+from concic.dynamics import linear as lin
 from concic.dynamics import nonlinear as nl
 from concic.errors import InputError, SimulationError
 from concic.types import (
@@ -92,6 +100,7 @@ class AnalyticPlant:
     """
 
     wheel_names_: tuple[str, ...] = AXLE_WHEELS
+    _n_aux = 1  # controller states after the model's (speed-loop integral)
 
     def __init__(
         self,
@@ -137,7 +146,8 @@ class AnalyticPlant:
     def reset(self, pose: Pose2D, speed_mps: float) -> VehicleState:
         self._steps = 0
         self._set_defaults(float(speed_mps))
-        self._z = np.append(self._initial_state(pose, float(speed_mps)), 0.0)
+        x0 = self._initial_state(pose, float(speed_mps))
+        self._z = np.concatenate([x0, np.zeros(self._n_aux)])
         return self._state(0.0, self._z)
 
     def step(
@@ -222,7 +232,8 @@ class AnalyticPlant:
 
     def _check(self, t: float, z: np.ndarray) -> None:
         if not np.all(np.isfinite(z)):
-            bad = [self._state_names()[i] for i in np.flatnonzero(~np.isfinite(z[:-1]))]
+            model = z[: len(z) - self._n_aux]
+            bad = [self._state_names()[i] for i in np.flatnonzero(~np.isfinite(model))]
             raise SimulationError(t, f"non-finite state ({', '.join(bad) or 'speed loop'})")
         speed = math.hypot(z[nl.I_VU], z[nl.I_VW]) if len(z) > nl.I_VW + 1 else abs(z[nl.I_VU])
         if speed > self._speed_limit:
@@ -489,6 +500,216 @@ def _static_loads(v: Vehicle) -> tuple[float, float]:
     return float(loads[0]), float(loads[1])
 
 
+class FourWheelPlant(AnalyticPlant):
+    """Four-wheel model (4.1)-(4.25): every contact of ``Vehicle.wheels()``.
+
+    ``wheel_inertia=True`` (default) integrates (4.1)-(4.21) with a spin state
+    per non-caster wheel; ``False`` the reduced model (4.22)-(4.25). Per-wheel
+    signals follow ``Vehicle.wheels()`` (casters included: load, zero slip and
+    zero side force, their rolling speed).
+
+    Steered layouts take a ``SteerCommand``: the speed loop's tractive force
+    (or ``drive_torque_nm``) becomes an equal torque ``T = F r / n`` on each
+    driven wheel. The diffdrive layout takes a ``WheelSpeedCommand``: each
+    drive wheel has a PI spin-rate servo (both poles at
+    ``-wheel_servo_bandwidth_radps`` for the wheel's share of the vehicle's
+    inertia, the torque limited to what friction can pass, ``mu N r``), which
+    needs the spin states, hence ``wheel_inertia=True``.
+
+    The spin dynamics are stiff (``r^2 C_x / (J V)`` is about 3500 1/s on
+    concic3 at 1 m/s), so the default integrator is LSODA, which switches to a
+    stiff method when it has to.
+    """
+
+    def __init__(
+        self,
+        vehicle: Vehicle,
+        physics_dt_s: float,
+        *,
+        wheel_inertia: bool = True,
+        tyre: nl.TyreOptions | None = None,
+        wheel_servo_bandwidth_radps: float = 20.0,
+        method: str = "LSODA",
+        **options: Any,
+    ) -> None:
+        self._diff = vehicle.layout is Layout.DIFFDRIVE
+        if self._diff and not wheel_inertia:
+            raise InputError(
+                "plant",
+                "wheel_inertia",
+                "the diffdrive layout is commanded by wheel spin rates, which needs "
+                "wheel_inertia = true",
+            )
+        if not wheel_servo_bandwidth_radps > 0:
+            raise InputError("plant", "wheel_servo_bandwidth_radps", "must be > 0")
+        self._n_aux = 2 if self._diff else 1
+        self._wheel_cmd = (0.0, 0.0)
+        super().__init__(vehicle, physics_dt_s, method=method, **options)
+        lag = 0.0 if self._diff else self.steer_lag_s
+        self.params = nl.FourWheelParams(vehicle, wheel_inertia, lag, tyre or nl.TyreOptions())
+        self.wheel_names_ = self.params.wheel_names
+        self._names = nl.four_wheel_state_names(self.params)
+        self._n_x = len(self._names)
+        spinning = [int(i) for i in self.params.spinning]
+        self._spin_index = (
+            [8 + spinning.index(int(i)) for i in self.params.driven] if (wheel_inertia) else []
+        )
+        n_drv = len(self.params.driven)
+        r = vehicle.wheel_radius_m
+        inertia = vehicle.wheel_inertia_kgm2 + vehicle.mass_kg * r * r / max(n_drv, 1)
+        bw = wheel_servo_bandwidth_radps
+        self._servo = (2.0 * bw * inertia, bw * bw * inertia)
+        load = self.params.load_static_n[self.params.driven]
+        self._torque_limit = vehicle.tyre_friction_coefficient * load * r
+
+    def _set_defaults(self, speed_mps: float) -> None:
+        super()._set_defaults(speed_mps)
+        w = speed_mps / self.vehicle.wheel_radius_m
+        self._wheel_cmd = (w, w)
+
+    def _set_command(self, command: Command) -> None:
+        if not self._diff:
+            super()._set_command(command)
+            return
+        if not isinstance(command, WheelSpeedCommand):
+            raise InputError(
+                "command",
+                "type",
+                "the diffdrive nonlinear4w plant needs a WheelSpeedCommand, got "
+                f"{type(command).__name__}",
+            )
+        self._wheel_cmd = (float(command.left_wheel_radps), float(command.right_wheel_radps))
+
+    def _state_names(self) -> tuple[str, ...]:
+        return self._names
+
+    def _initial_state(self, pose: Pose2D, speed_mps: float) -> np.ndarray:
+        x = _initial_body(pose, speed_mps, self._n_x)
+        for k, i in enumerate(self.params.spinning):
+            x[8 + k] = speed_mps / self.params.radius_m[i]
+        return x
+
+    def _torques(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Drive torque per driven wheel, and the controller states' derivatives."""
+        if not self._diff:
+            forces, d_int = self._drive(z)
+            radius = [w.radius_m for w in self._driven]
+            return np.multiply(forces, radius), np.array([d_int])
+        # Driven wheels of the diffdrive layout are (drive_left, drive_right).
+        err = np.array(self._wheel_cmd) - z[self._spin_index]
+        k_p, k_i = self._servo
+        raw = k_p * err + k_i * z[self._n_x :]
+        torque = np.clip(raw, -self._torque_limit, self._torque_limit)
+        # Stop integrating while saturated in the error's direction (anti-windup).
+        d_int = np.where((raw != torque) & (np.sign(err) == np.sign(raw)), 0.0, err)
+        return torque, d_int
+
+    def _input(self, torques: np.ndarray) -> np.ndarray:
+        return np.concatenate([self._steer_cmd, torques, self._disturbance])
+
+    def _rhs(self, t: float, z: np.ndarray) -> np.ndarray:
+        torques, d_aux = self._torques(z)
+        dx = nl.four_wheel(t, z[: self._n_x], self._input(torques), self.params)
+        return np.concatenate([dx, d_aux])
+
+    def _has_roll(self) -> bool:
+        return True
+
+    def _signals(self, t, z):
+        torques, _ = self._torques(z)
+        _, aux = nl._four_wheel_eval(z[: self._n_x], self._input(torques), self.params)
+        body = _body_signals(
+            z, aux["front_steer_rad"], aux["rear_steer_rad"], aux["lateral_accel_mps2"], True
+        )
+        return body, {s: aux[s] for s in WHEEL_SIGNALS}
+
+
+class LinearPlant(AnalyticPlant):
+    """Linear 3-DOF (4.41)-(4.43) or 2-DOF (4.44)-(4.45) model plus world-pose kinematics.
+
+    The lateral model is linearised at the speed given to ``reset`` (which
+    must be > 0) and the forward speed stays there: ``V_u`` is kept in the
+    state (layout as the nonlinear bicycles, ``V_u' = 0``) so that every plant
+    reports the same signals, and ``speed_mps`` or ``drive_torque_nm`` in a
+    command are ignored. The pose integrates
+    ``X' = V cos psi - V_w sin psi``, ``Y' = V sin psi + V_w cos psi``,
+    ``psi' = Omega`` without small-angle approximation. Per axle signals: the
+    linearised slip angles (4.39)-(4.40), ``C beta``, static loads (no forward
+    acceleration), rolling speed ``V / r``.
+    """
+
+    def __init__(self, vehicle: Vehicle, physics_dt_s: float, *, roll: bool, **options: Any):
+        _require_steered(vehicle, "linear3" if roll else "linear2")
+        self._roll = roll
+        super().__init__(vehicle, physics_dt_s, **options)
+        self.params = nl.BicycleParams(vehicle, self.steer_lag_s)
+        self._lat = slice(nl.I_VW, nl.I_PHI + 1 if roll else nl.I_OMEGA + 1)
+        self._i_steer = nl.I_PHI + 1 if roll else nl.I_OMEGA + 1
+        self._dist = lin.disturbance_matrix(vehicle, roll)
+        self._ab: tuple[np.ndarray, np.ndarray] | None = None
+
+    def _has_roll(self) -> bool:
+        return self._roll
+
+    def _state_names(self) -> tuple[str, ...]:
+        return nl.bicycle_state_names(self.params, self._roll)
+
+    def _initial_state(self, pose: Pose2D, speed_mps: float) -> np.ndarray:
+        if not (math.isfinite(speed_mps) and speed_mps > 0):
+            raise InputError(
+                "plant",
+                "speed_mps",
+                f"a linear plant is linearised at the reset speed, which must be > 0, "
+                f"got {speed_mps!r}",
+            )
+        self._ab = (lin.linear3 if self._roll else lin.linear2)(self.vehicle, speed_mps)
+        return _initial_body(pose, speed_mps, len(self._state_names()))
+
+    def _steer(self, z: np.ndarray) -> tuple[float, float]:
+        if self.steer_lag_s > 0:
+            return float(z[self._i_steer]), float(z[self._i_steer + 1])
+        return self._steer_cmd
+
+    def _lateral_rates(self, z: np.ndarray) -> np.ndarray:
+        a_mat, b_mat = self._ab
+        return a_mat @ z[self._lat] + b_mat @ self._steer(z) + self._dist @ self._disturbance
+
+    def _rhs(self, t: float, z: np.ndarray) -> np.ndarray:
+        psi, speed, vw = z[nl.I_PSI], z[nl.I_VU], z[nl.I_VW]
+        c, s = math.cos(psi), math.sin(psi)
+        dz = np.zeros_like(z)
+        dz[nl.I_X] = speed * c - vw * s
+        dz[nl.I_Y] = speed * s + vw * c
+        dz[nl.I_PSI] = z[nl.I_OMEGA]
+        dz[self._lat] = self._lateral_rates(z)
+        if self.steer_lag_s > 0:
+            d_f, d_r = self._steer(z)
+            tau = self.steer_lag_s
+            dz[self._i_steer] = (self._steer_cmd[0] - d_f) / tau
+            dz[self._i_steer + 1] = (self._steer_cmd[1] - d_r) / tau
+        return dz  # V_u and the (unused) speed-loop integral stay constant
+
+    def _signals(self, t, z):
+        v = self.vehicle
+        d_f, d_r = self._steer(z)
+        speed, vw, om = float(z[nl.I_VU]), float(z[nl.I_VW]), float(z[nl.I_OMEGA])
+        a_y = float(self._lateral_rates(z)[0]) + speed * om
+        body = _body_signals(z, d_f, d_r, a_y, self._roll)
+        a, b = v.cg_to_front_m, v.cg_to_rear_m
+        beta_f = d_f - (vw + a * om) / speed
+        beta_r = d_r - (vw - b * om) / speed
+        wheels = {
+            "wheel_speed_radps": (speed / v.wheel_radius_m,) * 2,
+            "wheel_load_n": _axle_loads(v, 0.0),
+            "slip_angle_rad": (beta_f, beta_r),
+            "lateral_force_n": (
+                v.cornering_stiffness_front_n_per_rad * beta_f,
+                v.cornering_stiffness_rear_n_per_rad * beta_r,
+            ),
+        }
+        return body, wheels
+
+
 # --- factories (see concic.plants.PLANT_KINDS) ------------------------------------
 
 
@@ -500,6 +721,21 @@ def make_nonlinear3_plant(vehicle: Vehicle, physics_dt_s: float, **options: Any)
 def make_nonlinear2_plant(vehicle: Vehicle, physics_dt_s: float, **options: Any) -> BicyclePlant:
     """Nonlinear bicycle 2-DOF (4.34)-(4.36)."""
     return BicyclePlant(vehicle, physics_dt_s, roll=False, **options)
+
+
+def make_nonlinear4w_plant(vehicle: Vehicle, physics_dt_s: float, **options: Any) -> FourWheelPlant:
+    """Four-wheel model, with wheel inertia (4.1)-(4.21) unless ``wheel_inertia=False``."""
+    return FourWheelPlant(vehicle, physics_dt_s, **options)
+
+
+def make_linear3_plant(vehicle: Vehicle, physics_dt_s: float, **options: Any) -> LinearPlant:
+    """Linear 3-DOF with roll (4.41)-(4.43) at the reset speed, plus world pose."""
+    return LinearPlant(vehicle, physics_dt_s, roll=True, **options)
+
+
+def make_linear2_plant(vehicle: Vehicle, physics_dt_s: float, **options: Any) -> LinearPlant:
+    """Linear 2-DOF (4.44)-(4.45) at the reset speed, plus world pose."""
+    return LinearPlant(vehicle, physics_dt_s, roll=False, **options)
 
 
 def make_kinematic_plant(vehicle: Vehicle, physics_dt_s: float, **options: Any) -> AnalyticPlant:
