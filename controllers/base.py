@@ -11,6 +11,7 @@ the registry can build them from a scenario's table and refuse bad values.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import MISSING, dataclass, field, fields
 from typing import Any, Protocol, runtime_checkable
 
@@ -50,7 +51,9 @@ def param(
     return field(default=default, metadata=meta)
 
 
-def _allowed(meta: dict) -> str:
+def _allowed(meta: Mapping[str, Any]) -> str:
+    if "doc" not in meta:
+        return "see the controller's documentation"
     if meta["choices"]:
         return "one of " + ", ".join(map(str, meta["choices"]))
     parts = []

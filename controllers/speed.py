@@ -1,0 +1,185 @@
+"""Curvature-based speed regulation (chapter 9's speed regulator; its text is lost).
+
+The speed is held to what a lateral-acceleration bound allows on the
+previewed path:
+
+    v_lim(s) = sqrt(a_lat,max / |kappa(s)|)
+    v_target(s) = clamp(min over d in [0, preview] of v_lim(s + d), v_min, v_max)
+
+and the commanded speed follows v_target at no more than the acceleration
+and deceleration bounds. With ``max_decel_mps2`` given to
+``curvature_speed_limit``, each previewed point also allows for the braking
+distance to it, min over d of sqrt(v_lim(s + d)^2 + 2 a_dec d): a vehicle
+that brakes at a_dec then reaches the curve at v_lim whenever the preview
+covers the braking distance (v_max^2 - v_lim^2) / (2 a_dec).
+
+``curvature_speed_limit`` and ``RateLimiter`` are the one implementation:
+the scenario runner's curvature speed reference and the composable
+``SpeedRegulatedController`` (any steering controller inside, named like a
+scenario names a controller) both use them.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+from concic.errors import InputError
+from concic.paths.base import Path
+from concic.types import Command, Observation, SteerCommand
+from concic.vehicles import Vehicle
+from controllers.base import Params, param
+
+PREVIEW_SAMPLE_SPACING_M = 0.1
+"""Curvature samples along the preview are at most this far apart (m), never fewer than 9."""
+
+
+def curvature_speed_limit(
+    path: Path,
+    s_m: float,
+    *,
+    preview_m: float,
+    max_speed_mps: float,
+    max_lateral_accel_mps2: float,
+    min_speed_mps: float = 0.0,
+    max_decel_mps2: float | None = None,
+) -> float:
+    """The speed the lateral-acceleration bound allows at s, looking preview_m ahead."""
+    n = max(9, math.ceil(preview_m / PREVIEW_SAMPLE_SPACING_M) + 1)
+    v = max_speed_mps
+    for i in range(n):
+        d = preview_m * i / (n - 1)
+        kappa = abs(path.curvature(s_m + d))
+        if kappa <= 1e-9:
+            continue
+        v_sq = max_lateral_accel_mps2 / kappa
+        if max_decel_mps2 is not None:
+            v_sq += 2.0 * max_decel_mps2 * d
+        v = min(v, math.sqrt(v_sq))
+    return max(min_speed_mps, v)
+
+
+class RateLimiter:
+    """Follows a target at bounded rates; starts at the first value it is given."""
+
+    def __init__(self, max_accel_mps2: float, max_decel_mps2: float) -> None:
+        self.max_accel_mps2 = max_accel_mps2
+        self.max_decel_mps2 = max_decel_mps2
+        self.value: float | None = None
+
+    def reset(self, value: float | None = None) -> None:
+        self.value = value
+
+    def __call__(self, target: float, dt_s: float) -> float:
+        if self.value is None:
+            self.value = target
+            return target
+        dv = target - self.value
+        dv = min(dv, self.max_accel_mps2 * dt_s)
+        dv = max(dv, -self.max_decel_mps2 * dt_s)
+        self.value += dv
+        return self.value
+
+
+@dataclass(frozen=True)
+class SpeedRegulatedParams(Params):
+    steering: str = field(
+        default="stanley", metadata={"help": "steering controller: a registry name or module:Class"}
+    )
+    steering_params: Mapping[str, Any] = field(
+        default_factory=dict, metadata={"help": "the steering controller's parameter table"}
+    )
+    max_speed_mps: float | None = param(
+        None,
+        "speed on straights (m/s); default: the scenario's speed reference",
+        low=0.0,
+        low_inclusive=False,
+    )
+    min_speed_mps: float = param(0.2, "lowest regulated speed (m/s)", low=0.0)
+    max_lateral_accel_mps2: float = param(
+        1.0, "lateral-acceleration bound V^2 |kappa| (m/s^2)", low=0.0, low_inclusive=False
+    )
+    max_accel_mps2: float = param(1.0, "acceleration bound (m/s^2)", low=0.0, low_inclusive=False)
+    max_decel_mps2: float = param(2.0, "deceleration bound (m/s^2)", low=0.0, low_inclusive=False)
+    preview_m: float = param(2.0, "how far ahead curvature is looked at (m)", low=0.0)
+    braking_aware: bool = param(
+        True, "allow for the braking distance to each previewed point (see module docstring)"
+    )
+
+    def __post_init__(self) -> None:
+        source = f"controller parameters {type(self).__name__}"
+        if not isinstance(self.steering, str) or not self.steering:
+            raise InputError(
+                source, "steering", f"must be a controller name, got {self.steering!r}"
+            )
+        if not isinstance(self.steering_params, Mapping):
+            raise InputError(
+                source, "steering_params", f"must be a table, got {self.steering_params!r}"
+            )
+        super().__post_init__()  # the numeric fields
+
+
+class SpeedRegulatedController:
+    """Any steering controller with its speed set by ``curvature_speed_limit``.
+
+    The inner controller sees the regulated speed as its speed reference (so
+    speed-scheduled gains follow it), and a ``SteerCommand``'s speed is set to
+    it. The rate limiter starts from the measured forward speed.
+    """
+
+    Params = SpeedRegulatedParams
+    name = "speed_regulated"
+
+    def __init__(self, params: SpeedRegulatedParams | None = None) -> None:
+        from controllers import resolve_controller
+
+        self.params = p = params or SpeedRegulatedParams()
+        if p.steering == self.name:
+            raise InputError(f"controller {self.name!r}", "params.steering", "cannot nest itself")
+        try:
+            self.inner = resolve_controller(p.steering, dict(p.steering_params))
+        except InputError as err:
+            field_name = err.field.removeprefix("params.")
+            field_name = "steering" if field_name == "name" else f"steering_params.{field_name}"
+            raise InputError(err.source, f"params.{field_name}", err.message) from None
+        self._limiter = RateLimiter(p.max_accel_mps2, p.max_decel_mps2)
+        self._last_time_s: float | None = None
+
+    @property
+    def preview_distances_m(self) -> Any:
+        return getattr(self.inner, "preview_distances_m", None)
+
+    def reset(self, vehicle: Vehicle, path: Path) -> None:
+        self.inner.reset(vehicle, path)
+        self.path = path
+        self._limiter.reset()
+        self._last_time_s = None
+
+    def target_speed_mps(self, observation: Observation) -> float:
+        p = self.params
+        v_max = observation.speed_ref_mps if p.max_speed_mps is None else p.max_speed_mps
+        return curvature_speed_limit(
+            self.path,
+            observation.errors.s_m,
+            preview_m=p.preview_m,
+            max_speed_mps=v_max,
+            max_lateral_accel_mps2=p.max_lateral_accel_mps2,
+            min_speed_mps=min(p.min_speed_mps, v_max),
+            max_decel_mps2=p.max_decel_mps2 if p.braking_aware else None,
+        )
+
+    def __call__(self, observation: Observation) -> Command:
+        target = self.target_speed_mps(observation)
+        if self._last_time_s is None:
+            self._limiter.reset(abs(observation.state.forward_speed_mps))
+            dt = 0.0
+        else:
+            dt = max(observation.time_s - self._last_time_s, 0.0)
+        self._last_time_s = observation.time_s
+        speed = self._limiter(target, dt)
+        cmd = self.inner(replace(observation, speed_ref_mps=speed))
+        if isinstance(cmd, SteerCommand) and cmd.drive_torque_nm is None:
+            cmd = replace(cmd, speed_mps=speed)
+        return cmd
