@@ -19,6 +19,10 @@ COMMAND_MODULES = (
     "concic.commands.characterize",
     "concic.commands.loci",
     "concic.commands.sensitivity",
+    "concic.commands.run",
+    "concic.commands.demo",
+    "concic.commands.batch",
+    "concic.commands.replay",
 )
 
 

@@ -18,6 +18,7 @@ same scenario and seed give the same numbers.
 from __future__ import annotations
 
 import math
+import shutil
 import sys
 import time
 from collections import deque
@@ -296,6 +297,47 @@ def series_columns(
 # --- the loop ---------------------------------------------------------------------------
 
 
+def plant_available(kind: str) -> bool:
+    """Whether the plant kind's module is importable here (the MuJoCo plant may be absent)."""
+    import importlib.util
+
+    from concic.plants import PLANT_KINDS
+
+    module_name, factory = PLANT_KINDS[kind]
+    try:
+        spec = importlib.util.find_spec(module_name)
+    except ImportError:
+        return False
+    if spec is None:
+        return False
+    module = importlib.import_module(module_name)
+    return hasattr(module, factory)
+
+
+def make_scenario_plant(scenario: Scenario) -> Any:
+    """The scenario's plant; a plant that cannot be built is the scenario's refusal."""
+    from concic.plants import PLANT_KINDS, make_plant
+
+    options = dict(scenario.plant_options)
+    available = [k for k in PLANT_KINDS if k != scenario.plant and plant_available(k)]
+    if not plant_available(scenario.plant):
+        raise InputError(
+            scenario.source,
+            "plant",
+            f"{scenario.plant!r} is not available in this install; available: "
+            + ", ".join(available),
+        )
+    try:
+        return make_plant(
+            scenario.plant, scenario.vehicle, scenario.simulation.physics_dt_s, **options
+        )
+    except InputError as err:
+        field_name = f"plant_options.{err.field}" if err.field in options else "plant"
+        raise InputError(scenario.source, field_name, err.message) from None
+    except TypeError as err:  # an option the plant does not take
+        raise InputError(scenario.source, "plant_options", str(err).splitlines()[0]) from None
+
+
 def _load_controller(scenario: Scenario) -> Any:
     from controllers import resolve_controller
 
@@ -434,7 +476,6 @@ def simulate(
     run goes. ``on_control_step(t)`` is a test hook.
     """
     from concic import closed_loop
-    from concic.plants import make_plant
 
     sim = scenario.simulation
     vehicle = scenario.vehicle
@@ -442,8 +483,7 @@ def simulate(
     offset_rad = scenario.disturbances.steer_offset_rad
     controller = ScenarioController(_load_controller(scenario), offset_rad)
     if plant is None:
-        options = dict(scenario.plant_options)
-        plant = make_plant(scenario.plant, vehicle, sim.physics_dt_s, **options)
+        plant = make_scenario_plant(scenario)
     rng = np.random.default_rng(scenario.seed)
     speed_ref = SpeedReference(scenario.speed, path, sim.control_dt_s)
     sensor = ErrorSensor(scenario, rng)
@@ -728,28 +768,40 @@ def run_scenario(
         scenario = load_scenario(scenario, overrides)
     elif overrides:
         raise InputError("run_scenario", "overrides", "apply overrides when loading the file")
+    # everything that can refuse the scenario happens before anything is written
+    if plant is None:
+        plant = make_scenario_plant(scenario)
     if out_dir is None:
         return simulate(scenario, progress=progress, plant=plant)
 
-    run_dir = _new_run_dir(Path(out_dir), scenario.name)
-    resolved = scenario.to_toml()
-    (run_dir / "scenario.toml").write_text(resolved)
-    recorder = None
-    if record:
-        from concic.recording import RunRecorder, VehicleGeometry
-
-        recorder = RunRecorder(
-            run_dir / "run.rrd",
-            recording_name=f"{scenario.name} {run_dir.name}",
-            geometry=VehicleGeometry.from_vehicle(scenario.vehicle),
-            record_3d_hz=scenario.simulation.record_3d_hz,
-        )
-        _record_static(recorder, scenario, resolved)
+    root = Path(out_dir)
+    created = [d for d in (root / scenario.name, root) if not d.exists()]
+    run_dir = _new_run_dir(root, scenario.name)
     try:
-        result = simulate(scenario, recorder=recorder, progress=progress, plant=plant)
-    finally:
-        if recorder is not None:
-            recorder.close()
+        resolved = scenario.to_toml()
+        (run_dir / "scenario.toml").write_text(resolved)
+        recorder = None
+        if record:
+            from concic.recording import RunRecorder
+
+            recorder = RunRecorder(
+                run_dir / "run.rrd",
+                recording_name=f"{scenario.name} {run_dir.name}",
+                geometry=vehicle_geometry(scenario, plant),
+                record_3d_hz=scenario.simulation.record_3d_hz,
+            )
+            _record_static(recorder, scenario, resolved)
+        try:
+            result = simulate(scenario, recorder=recorder, progress=progress, plant=plant)
+        finally:
+            if recorder is not None:
+                recorder.close()
+    except InputError:
+        # a refusal found only when the run starts (e.g. a controller's reset): leave nothing
+        shutil.rmtree(run_dir, ignore_errors=True)
+        for folder in created:
+            _remove_if_empty(folder)
+        raise
     result.run_dir = run_dir
     if recorder is not None:
         recorder_path = run_dir / "run.rrd"
@@ -761,6 +813,25 @@ def run_scenario(
         result.summary["figures"] = [str(p) for p in write_figures(result, run_dir)]
         write_summary(result)
     return result
+
+
+def _remove_if_empty(folder: Path) -> None:
+    try:
+        folder.rmdir()
+    except OSError:
+        pass
+
+
+def vehicle_geometry(scenario: Scenario, plant: Any) -> Any:
+    """The 3D geometry to draw: the MuJoCo model's when the plant offers it."""
+    from concic.recording import VehicleGeometry
+
+    geometry = getattr(plant, "geometry", None)
+    if callable(geometry):
+        built = geometry()
+        if isinstance(built, VehicleGeometry):
+            return built
+    return VehicleGeometry.from_vehicle(scenario.vehicle)
 
 
 def _record_static(recorder: Any, scenario: Scenario, resolved: str) -> None:

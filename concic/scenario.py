@@ -484,12 +484,26 @@ def build_path(path_spec: Mapping[str, Any], source: str) -> Any:
         raise InputError(err.source, field_name, err.message) from None
 
 
-def _check_path(source: str, path_spec: Mapping[str, Any], vehicle: Vehicle) -> None:
+def _check_controller_fits(source: str, spec: ControllerSpec, vehicle: Vehicle, path: Any) -> None:
+    """Refuse a controller that cannot drive this vehicle (e.g. a steering law on diffdrive).
+
+    Controllers check their vehicle in ``reset``; calling it here turns a
+    mid-run failure into a refusal before anything is written.
+    """
+    from controllers import resolve_controller
+
+    try:
+        resolve_controller(spec.name, dict(spec.params)).reset(vehicle, path)
+    except InputError as err:
+        raise InputError(source, "controller.name", f"{err.field}: {err.message}") from None
+
+
+def _check_path(source: str, path_spec: Mapping[str, Any], vehicle: Vehicle) -> Any:
     """Build the path (the shape refuses bad parameters) and check the vehicle can follow it."""
     path = build_path(path_spec, source)
     r_min = vehicle.min_turning_radius_m
     if r_min <= 0.0:
-        return
+        return path
     # curvature is linear between the path's nodes, so its extreme sits on a node
     kappa_max = float(np.max(np.abs(path.curvature_per_m)))
     if kappa_max * r_min > 1.0 + 1e-9:
@@ -499,6 +513,7 @@ def _check_path(source: str, path_spec: Mapping[str, Any], vehicle: Vehicle) -> 
             f"tightest radius {1.0 / kappa_max:.3g} m is below the minimum turning radius "
             f"of {vehicle.name} ({r_min:.3g} m); allowed: radii >= {r_min:.3g} m",
         )
+    return path
 
 
 # --- entry points --------------------------------------------------------------------
@@ -616,7 +631,8 @@ def scenario_from_mapping(
 
     if check_refs:
         check_controller(controller, source)
-        _check_path(source, path_spec, vehicle)
+        path = _check_path(source, path_spec, vehicle)
+        _check_controller_fits(source, controller, vehicle, path)
 
     return Scenario(
         name=name,

@@ -1,0 +1,151 @@
+"""``concic batch SCENARIO... [--jobs N]``: several runs in parallel, one comparison table.
+
+Every scenario is validated before any run starts, so a refusal writes
+nothing. Each run goes to its own process (its own run folder, recording and
+summary, exactly as ``concic run``). Ctrl-C stops every run; each still
+leaves its recording and a summary marked ``interrupted``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from typing import Any
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "batch",
+        help="run several scenarios in parallel and print one comparison table",
+        description="Run scenarios in parallel processes; print their metrics side by side.",
+    )
+    p.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="scenario files")
+    p.add_argument(
+        "--jobs", type=int, default=None, metavar="N", help="parallel runs (default: cores)"
+    )
+    p.add_argument("--plant", metavar="P", help="override every scenario's plant")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a field in every scenario (repeatable)",
+    )
+    p.add_argument("--out", metavar="DIR", help="output root (default: each scenario's output_dir)")
+    p.add_argument("--json", action="store_true", help="print the summaries as a JSON list")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.set_defaults(handler=_run)
+
+
+def _one(path: str, overrides: list[str], plant: str | None, out: str | None, figures: bool):
+    """Worker: one run in its own process; returns its summary."""
+    from concic.runner import run_scenario
+    from concic.scenario import load_scenario
+
+    scenario = load_scenario(path, overrides, plant=plant)
+    result = run_scenario(scenario, out_dir=out or scenario.output_dir, figures=figures)
+    summary = dict(result.summary)
+    summary["run_dir"] = str(result.run_dir)
+    return summary
+
+
+def run_batch(
+    paths: list[str],
+    *,
+    jobs: int | None = None,
+    overrides: list[str] = (),  # type: ignore[assignment]
+    plant: str | None = None,
+    out: str | None = None,
+    figures: bool = True,
+) -> list[dict[str, Any]]:
+    """Validate every scenario, then run them in ``jobs`` processes; summaries in input order."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    from concic.errors import InputError
+    from concic.scenario import load_scenario
+
+    for path in paths:
+        load_scenario(path, overrides, plant=plant)  # refuse before anything runs
+    if jobs is not None and jobs < 1:
+        raise InputError("--jobs", "N", f"must be an integer >= 1, got {jobs}")
+    jobs = min(jobs or os.cpu_count() or 1, len(paths))
+    # spawn, not fork: a forked child would inherit rerun's and MuJoCo's threads
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+        futures = [pool.submit(_one, p, list(overrides), plant, out, figures) for p in paths]
+        results = []
+        for path, fut in zip(paths, futures, strict=True):
+            try:
+                results.append(fut.result())
+            except KeyboardInterrupt:
+                raise
+            except Exception as err:  # a worker that died: report it in the table
+                results.append(
+                    {"scenario": path, "status": "failed", "reason": f"{type(err).__name__}: {err}"}
+                )
+    return results
+
+
+COLUMNS = (
+    ("scenario", "scenario", "{}"),
+    ("controller", "controller", "{}"),
+    ("plant", "plant", "{}"),
+    ("status", "status", "{}"),
+    ("rms_offset_m", "rms e_d mm", "{:.1f}", 1e3),
+    ("max_abs_offset_m", "max e_d mm", "{:.1f}", 1e3),
+    ("rms_heading_error_rad", "rms e_th deg", "{:.2f}", 57.29577951308232),
+    ("settling_time_2cm_s", "settle s", "{:.2f}"),
+    ("overshoot_m", "overshoot mm", "{:.1f}", 1e3),
+    ("integral_steer_sq_rad2s", "int d^2", "{:.3g}"),
+    ("max_abs_lateral_accel_mps2", "max a_y", "{:.2f}"),
+    ("path_completion", "done %", "{:.0f}", 100.0),
+    ("real_time_factor", "RTF", "{:.1f}"),
+)
+
+
+def format_table(summaries: list[dict[str, Any]]) -> str:
+    """One row per run, metrics side by side, aligned columns."""
+    rows = [[c[1] for c in COLUMNS]]
+    for s in summaries:
+        row = []
+        for key, _, fmt, *scale in COLUMNS:
+            value = s.get(key)
+            if value is None:
+                row.append("-" if key in s or s.get("status") == "failed" else "")
+            elif isinstance(value, int | float) and not isinstance(value, bool):
+                row.append(fmt.format(value * (scale[0] if scale else 1.0)))
+            else:
+                row.append(str(value))
+        rows.append(row)
+    widths = [max(len(r[i]) for r in rows) for i in range(len(COLUMNS))]
+    lines = ["  ".join(cell.ljust(w) for cell, w in zip(r, widths, strict=True)) for r in rows]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(line.rstrip() for line in lines)
+
+
+def _run(args: argparse.Namespace) -> int:
+    summaries = run_batch(
+        args.scenarios,
+        jobs=args.jobs,
+        overrides=args.overrides,
+        plant=args.plant,
+        out=args.out,
+        figures=not args.no_figures,
+    )
+    if args.json:
+        print(json.dumps(summaries, indent=2, default=str))
+    else:
+        print(format_table(summaries))
+        for s in summaries:
+            if "run_dir" in s:
+                print(f"  {s['scenario']}: {s['run_dir']}")
+            if s.get("status") not in ("completed", "left_path"):
+                print(f"  {s['scenario']}: {s.get('status')}: {s.get('reason')}", file=sys.stderr)
+    bad = [s for s in summaries if s.get("status") not in ("completed", "left_path")]
+    if any(s.get("status") == "interrupted" for s in bad):
+        return 130
+    return 3 if bad else 0

@@ -1,0 +1,49 @@
+"""``concic replay RUN_DIR|RRD``: look at a recorded run again."""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "replay",
+        help="open a run's recording in the rerun viewer (or describe it without a display)",
+        description="Open the rerun viewer on a run's recording. Without a display, print "
+        "what the recording holds. --web serves rerun's web viewer on localhost; --table "
+        "exports the logged time series read back from the .rrd.",
+    )
+    p.add_argument("target", metavar="RUN_DIR|RRD", help="a run folder or its run.rrd")
+    p.add_argument("--web", action="store_true", help="serve the web viewer on 127.0.0.1")
+    p.add_argument("--port", type=int, default=9090, help="web viewer port (default 9090)")
+    p.add_argument("--table", metavar="OUT.csv|OUT.parquet", help="export the time series and exit")
+    p.add_argument("--summary", action="store_true", help="print what the recording holds and exit")
+    p.set_defaults(handler=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from concic import replay
+
+    rrd = replay.resolve_rrd(args.target)
+    if args.table:
+        out = replay.export_table(rrd, args.table)
+        table = replay.series_table(rrd)
+        print(f"wrote {out} ({table.num_rows} rows x {table.num_columns} columns)")
+        return 0
+    if args.summary or (not args.web and not replay.has_display()):
+        print(replay.format_summary(replay.describe(rrd)))
+        if not args.summary:
+            print(
+                "no display here, so no viewer window: use --web to serve the web viewer on "
+                "localhost, --table OUT.csv to export the series, or copy the .rrd to a "
+                "machine with a display and run `rerun run.rrd`"
+            )
+        return 0
+    cmd = replay.viewer_command(rrd, web=args.web, port=args.port)
+    if args.web:
+        print(f"serving the web viewer on http://127.0.0.1:{args.port} (Ctrl-C to stop)")
+    try:
+        return subprocess.call(cmd)
+    except KeyboardInterrupt:
+        return 0

@@ -1,0 +1,115 @@
+"""``concic run SCENARIO``: one scenario to a recording, a summary and figures.
+
+Exit status: 0 when the run completed or left the path (both are results),
+2 for a refused scenario (nothing is written), 3 when the simulation diverged
+or failed mid-run, 130 when interrupted; the last two still leave a readable
+recording and a summary saying when and why.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any
+
+EXIT_FOR_STATUS = {"completed": 0, "left_path": 0, "diverged": 3, "interrupted": 130}
+
+
+def add_run_options(p: argparse.ArgumentParser, *, out_default: str | None) -> None:
+    """The options ``run`` and ``demo`` share."""
+    p.add_argument(
+        "--out",
+        metavar="DIR",
+        default=out_default,
+        help="output root: writes DIR/<scenario>/<timestamp>/ (default: the scenario's "
+        "output_dir, runs/)",
+    )
+    p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "run",
+        help="run a scenario file: rerun recording, summary.json, figures",
+        description="Run a scenario and write DIR/<scenario>/<timestamp>/ with run.rrd, "
+        "summary.json, the figures and the resolved scenario.toml.",
+    )
+    p.add_argument("scenario", metavar="SCENARIO", help="scenario file (scenarios/*.toml)")
+    p.add_argument("--plant", metavar="P", help="override the plant (mujoco, nonlinear3, ...)")
+    p.add_argument(
+        "--controller", metavar="C", help="override the controller (registry name or module:Class)"
+    )
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a field, e.g. --set controller.params.g=1.5 (repeatable)",
+    )
+    add_run_options(p, out_default=None)
+    p.set_defaults(handler=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from concic.scenario import load_scenario
+
+    scenario = load_scenario(
+        args.scenario, args.overrides, plant=args.plant, controller=args.controller
+    )
+    return execute(scenario, args)
+
+
+def execute(scenario: Any, args: argparse.Namespace, note: str | None = None) -> int:
+    """Run a validated scenario with the shared options; print the summary; exit status."""
+    from concic.runner import run_scenario
+
+    out = args.out if args.out is not None else scenario.output_dir
+    result = run_scenario(
+        scenario,
+        out_dir=out,
+        figures=not args.no_figures,
+        progress=sys.stderr.isatty(),
+    )
+    summary = dict(result.summary)
+    summary["run_dir"] = str(result.run_dir)
+    if note:
+        summary["note"] = note
+    if args.json:
+        print(json.dumps(summary, indent=2, default=str))
+    else:
+        print(format_summary(summary))
+        if note:
+            print(f"note: {note}")
+        print(f"wrote {result.run_dir}/")
+        print(f"replay: concic replay {result.run_dir}")
+    return EXIT_FOR_STATUS[result.status]
+
+
+def _fmt(value: Any, unit: str = "", scale: float = 1.0, digits: int = 3) -> str:
+    if value is None:
+        return "never"
+    return f"{value * scale:.{digits}g}{unit}"
+
+
+def format_summary(s: dict[str, Any]) -> str:
+    """The summary as a few human lines."""
+    return "\n".join(
+        [
+            f"{s['scenario']}: {s['controller']} on {s['plant']} ({s['vehicle']}): "
+            f"{s['status']}, {s['reason']}",
+            f"  offset      rms {_fmt(s['rms_offset_m'], ' mm', 1e3)}, "
+            f"max {_fmt(s['max_abs_offset_m'], ' mm', 1e3)}, "
+            f"settling to 2 cm {_fmt(s['settling_time_2cm_s'], ' s')}, "
+            f"overshoot {_fmt(s['overshoot_m'], ' mm', 1e3)}",
+            f"  heading     rms {_fmt(s['rms_heading_error_rad'], ' deg', 57.29577951308232)}, "
+            f"max {_fmt(s['max_abs_heading_error_rad'], ' deg', 57.29577951308232)}",
+            f"  effort      int steer^2 {_fmt(s['integral_steer_sq_rad2s'], ' rad^2 s')}, "
+            f"max lateral accel {_fmt(s['max_abs_lateral_accel_mps2'], ' m/s^2')}",
+            f"  progress    {100 * s['path_completion']:.1f} % of the path in "
+            f"{s['end_time_s']:.2f} s simulated, {s['wall_time_s']:.2f} s wall "
+            f"(real-time factor {_fmt(s['real_time_factor'], digits=3)})",
+        ]
+    )
