@@ -23,6 +23,7 @@ COMMAND_MODULES = (
     "concic.commands.demo",
     "concic.commands.batch",
     "concic.commands.replay",
+    "concic.commands.compare",
 )
 
 
