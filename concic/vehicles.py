@@ -501,6 +501,10 @@ def load_vehicle_file(path: str | Path) -> Vehicle:
             data = tomllib.load(fh)
     except FileNotFoundError:
         raise InputError(str(path), "file", "no such file") from None
+    except OSError as err:  # a directory, no permission, ...: still one line, no traceback
+        raise InputError(str(path), "file", f"cannot be read ({err.strerror or err})") from None
+    except UnicodeDecodeError as err:
+        raise InputError(str(path), "toml", f"not UTF-8 text ({err.reason})") from None
     except tomllib.TOMLDecodeError as err:
         raise InputError(str(path), "toml", f"not valid TOML ({err})") from None
     return vehicle_from_mapping(data, source=str(path))
