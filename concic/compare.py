@@ -42,6 +42,7 @@ from typing import Any
 import numpy as np
 from scipy.linalg import expm
 
+from concic import GRAVITY_MPS2
 from concic.dynamics import linear as lin
 from concic.errors import InputError
 from concic.plants import PLANT_KINDS, make_plant
@@ -466,11 +467,40 @@ def steady_value(m: Manoeuvre, t: np.ndarray, y: np.ndarray) -> float | None:
     tau = t[sel] - m.start_s
     basis = np.column_stack([np.ones_like(tau), np.sin(w * tau), np.cos(w * tau)])
     coef, *_ = np.linalg.lstsq(basis, y[sel], rcond=None)
-    # Signed by the in-phase component, so a sign flip shows as a -200 % error, not 0.
-    return float(math.copysign(math.hypot(coef[1], coef[2]), coef[1]))
+    # The gain only; phase errors show in the RMS error and the correlation.
+    return float(math.hypot(coef[1], coef[2]))
 
 
-def output_metrics(m: Manoeuvre, t: np.ndarray, sim: np.ndarray, model: np.ndarray) -> dict:
+# Below this fraction of its reference scale a steady value or peak counts as "about zero".
+SIGNIFICANCE = 0.1
+
+
+def reference_scales(v: Vehicle, m: Manoeuvre) -> dict[str, float]:
+    """Natural size of each output for a front steer of the manoeuvre's amplitude A.
+
+    Kinematic steady turn: yaw rate V A / L, lateral acceleration V^2 A / L,
+    roll M_s h a_y / (K_phi - M_s g h) (the steady roll of (4.43)); lateral
+    velocity V A (the crab speed of in-phase steer). Errors in the verdict are
+    taken relative to ``max(|sim value|, SIGNIFICANCE * scale)``, so an output
+    that is about zero by symmetry (yaw rate under in-phase steer, V_w under
+    counter-phase steer of a vehicle with a = b) is judged by its absolute
+    error against the scale, not by a relative error of a near-zero number.
+    """
+    amp, speed = abs(m.amplitude_rad), m.speed_mps
+    a_y = speed**2 * amp / v.wheelbase_m
+    ms_h = v.sprung_mass_kg * v.roll_arm_m
+    return {
+        "lateral_speed_mps": speed * amp,
+        "yaw_rate_radps": speed * amp / v.wheelbase_m,
+        "roll_rad": ms_h * a_y / (v.roll_stiffness_nm_per_rad - ms_h * GRAVITY_MPS2),
+        "lateral_accel_mps2": a_y,
+    }
+
+
+def output_metrics(
+    m: Manoeuvre, t: np.ndarray, sim: np.ndarray, model: np.ndarray, scale_ref: float | None = None
+) -> dict:
+    """Error metrics of one output; ``scale_ref`` (``reference_scales``) adds the floored ones."""
     err = model - sim
     rms = float(np.sqrt(np.mean(err**2)))
     peak_sim = float(np.max(np.abs(sim)))
@@ -484,7 +514,7 @@ def output_metrics(m: Manoeuvre, t: np.ndarray, sim: np.ndarray, model: np.ndarr
     # A steady value at round-off level of the signal has no meaningful relative error.
     if ss_sim is not None and abs(ss_sim) > 1e-9 * max(scale, 1e-300):
         rel = (ss_model - ss_sim) / abs(ss_sim)
-    return {
+    out = {
         "rms_error": rms,
         "peak_error": float(np.max(np.abs(err))),
         "rms_over_peak": rms / peak_sim if peak_sim > 0 else None,
@@ -493,11 +523,23 @@ def output_metrics(m: Manoeuvre, t: np.ndarray, sim: np.ndarray, model: np.ndarr
         "steady_model": ss_model,
         "steady_rel_err": rel,
     }
+    if scale_ref is not None:
+        floor = SIGNIFICANCE * scale_ref
+        out["reference_scale"] = scale_ref
+        out["rms_over_scale"] = rms / max(peak_sim, floor)
+        out["steady_err_over_scale"] = (
+            None if ss_sim is None else (ss_model - ss_sim) / max(abs(ss_sim), floor)
+        )
+    return out
 
 
 @dataclass(frozen=True)
 class Tolerance:
-    """Adequacy bounds (issue 3's validation bounds): steady-state relative errors, RMS/peak."""
+    """Adequacy bounds (issue 3's validation bounds): steady-state relative errors, RMS/peak.
+
+    Checked on the floored metrics (``steady_err_over_scale``, ``rms_over_scale``):
+    the same as the plain relative ones unless the sim's value is about zero.
+    """
 
     yaw_rate_steady: float = 0.03
     lateral_velocity_steady: float = 0.05
@@ -506,12 +548,12 @@ class Tolerance:
 
     def checks(self) -> tuple[tuple[str, str, float], ...]:
         return (
-            ("yaw_rate_radps", "steady_rel_err", self.yaw_rate_steady),
-            ("lateral_speed_mps", "steady_rel_err", self.lateral_velocity_steady),
-            ("roll_rad", "steady_rel_err", self.roll_steady),
-            ("yaw_rate_radps", "rms_over_peak", self.rms_over_peak),
-            ("lateral_speed_mps", "rms_over_peak", self.rms_over_peak),
-            ("roll_rad", "rms_over_peak", self.rms_over_peak),
+            ("yaw_rate_radps", "steady_err_over_scale", self.yaw_rate_steady),
+            ("lateral_speed_mps", "steady_err_over_scale", self.lateral_velocity_steady),
+            ("roll_rad", "steady_err_over_scale", self.roll_steady),
+            ("yaw_rate_radps", "rms_over_scale", self.rms_over_peak),
+            ("lateral_speed_mps", "rms_over_scale", self.rms_over_peak),
+            ("roll_rad", "rms_over_scale", self.rms_over_peak),
         )
 
 
@@ -531,16 +573,22 @@ class ModelResult:
         return out
 
 
-def compare_traces(m: Manoeuvre, sim: Trace, model: Trace, tol: Tolerance) -> ModelResult:
+def compare_traces(
+    vehicle: Vehicle, m: Manoeuvre, sim: Trace, model: Trace, tol: Tolerance
+) -> ModelResult:
+    """Metrics of ``model`` against ``sim`` on their common grid, and the verdict."""
     if sim.time_s.shape != model.time_s.shape or not np.allclose(sim.time_s, model.time_s):
         raise ValueError(f"traces {sim.model} and {model.model} are not on the same time grid")
     t = sim.time_s
+    scales = reference_scales(vehicle, m)
     outputs: dict[str, Any] = {}
     for name in OUTPUTS:
-        if name == "roll_rad" and not model.has_roll:
+        if name == "roll_rad" and not (model.has_roll and sim.has_roll):
             outputs[name] = None
             continue
-        outputs[name] = output_metrics(m, t, sim.signals[name], model.signals[name])
+        outputs[name] = output_metrics(
+            m, t, sim.signals[name], model.signals[name], scales.get(name)
+        )
     dist = np.hypot(
         model.signals["x_m"] - sim.signals["x_m"], model.signals["y_m"] - sim.signals["y_m"]
     )
@@ -664,7 +712,7 @@ def compare(
         if progress:
             progress(kind)
         traces[kind] = run_model(v, kind, m, sample_dt_s)
-        results[kind] = compare_traces(m, sim, traces[kind], tolerance)
+        results[kind] = compare_traces(v, m, sim, traces[kind], tolerance)
     return Comparison(v, m, sim_kind, sim, traces, results, tolerance, unavailable)
 
 
@@ -793,21 +841,23 @@ def format_report(c: Comparison) -> str:
             f"  kinematic lane offset {m.lane_offset_m:.3g} m, period {1 / m.frequency_hz:.3g} s"
         )
 
-    def pct(x):
+    def pct(per, metric):
+        x = None if per is None else per.get(metric)
         return "   n/a" if x is None else f"{100 * x:+6.2f}"
 
     lines.append(
-        "  model        steady err % (yaw, V_w, roll)    RMS/peak % (yaw, V_w, roll)   verdict"
+        "  model        steady err % (yaw, V_w, roll)   RMS error % (yaw, V_w, roll)   verdict"
     )
+    outs = ("yaw_rate_radps", "lateral_speed_mps", "roll_rad")
     for name, res in c.results.items():
-        s = res.summary()
-        lines.append(
-            f"  {name:<12} {pct(s['yaw_rate_steady_rel_err'])} "
-            f"{pct(s['lateral_velocity_steady_rel_err'])} {pct(s['roll_steady_rel_err'])}"
-            f"      {pct(s['yaw_rate_rms_over_peak'])} {pct(s['lateral_velocity_rms_over_peak'])} "
-            f"{pct(s['roll_rms_over_peak'])}   "
-            + ("adequate" if res.adequate else "NOT adequate: " + ", ".join(res.failed))
-        )
+        steady = " ".join(pct(res.outputs[o], "steady_err_over_scale") for o in outs)
+        rms = " ".join(pct(res.outputs[o], "rms_over_scale") for o in outs)
+        verdict = "adequate" if res.adequate else "NOT adequate: " + ", ".join(res.failed)
+        lines.append(f"  {name:<12} {steady}      {rms}   {verdict}")
+    lines.append(
+        f"  (errors relative to the sim's value, or to {SIGNIFICANCE:g} x the output's reference "
+        "scale where the sim's value is smaller; the JSON has both)"
+    )
     if c.unavailable:
         lines.append(f"  not available in this installation: {', '.join(c.unavailable)}")
     return "\n".join(lines)
