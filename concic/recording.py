@@ -8,8 +8,11 @@ readable recording.
 
 Entity layout (also what ``read_series`` returns):
 
-- ``series/<group>/<name>``: one scalar per entity at physics (or control) rate,
-  e.g. ``series/errors/offset_m``, ``series/tyres/wheel_load_n/front``.
+- ``series/<entity>``: a row of scalars per time at physics (or control) rate,
+  named by a static ``SeriesLines``, e.g. ``series/errors`` (offset_m,
+  heading_error_rad), ``series/errors/measured`` (control rate),
+  ``series/tyres/wheel_load_n`` (one channel per wheel). ``read_series`` gives
+  them back as ``{"errors/offset_m": (time_s, values), ...}``.
 - ``world/path`` (static line), ``world/trace`` (one point per 3D frame),
   ``world/vehicle`` (pose), ``world/vehicle/body`` (roll) and
   ``world/vehicle/wheels/<wheel>`` (steer or caster swivel) with static
@@ -120,6 +123,7 @@ class RunRecorder:
         self.geometry = geometry
         self.frame_period_s = 1.0 / record_3d_hz
         self._last_slot = -1.0
+        self._channels: dict[str, tuple[str, ...]] = {}
         self._closed = False
         if geometry is not None:
             self._log_geometry(geometry)
@@ -171,22 +175,47 @@ class RunRecorder:
             )
 
     # --- time series --------------------------------------------------------------
-    def send_series(self, times_s: np.ndarray, columns: Mapping[str, np.ndarray]) -> None:
-        """Send one block of scalar series: ``columns`` maps an entity under ``series/``.
+    def send_series(self, series: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> None:
+        """Send one block of scalar series ``{"<entity>/<channel>": (time_s, values)}``.
 
-        Call it with large blocks (seconds of simulated time): each call costs
-        a fixed fraction of a millisecond per entity, whatever its length.
+        The channels of one entity (same parent path, same time base) go out as
+        one ``send_columns`` call with a row of scalars per time: per-row
+        overhead (row id, time) is paid once per entity, not once per channel,
+        which halves the recording's CPU cost and size. Call it with large
+        blocks (seconds of simulated time): each call has a fixed cost per entity.
         """
         rr = self._rr
-        times_s = np.asarray(times_s, dtype=float)
-        if times_s.size == 0:
-            return
-        index = [rr.TimeColumn(TIMELINE, duration=times_s)]
-        for name, values in columns.items():
+        groups: dict[str, tuple[np.ndarray, list[str], list[np.ndarray]]] = {}
+        for key, (times_s, values) in series.items():
+            entity, _, channel = key.rpartition("/")
+            times_s = np.asarray(times_s, dtype=float)
+            if entity in groups:
+                t_ref, channels, columns = groups[entity]
+                if len(t_ref) != len(times_s):
+                    raise ValueError(f"{key}: channels of {entity} must share one time base")
+            else:
+                channels, columns = [], []
+                groups[entity] = (times_s, channels, columns)
+            channels.append(channel)
+            columns.append(np.asarray(values, dtype=float))
+        for entity, (times_s, channels, columns) in groups.items():
+            if times_s.size == 0:
+                continue
+            path = f"{SERIES_ROOT}/{entity}"
+            known = self._channels.get(path)
+            if known is None:
+                self._channels[path] = tuple(channels)
+                # the legend names, and what read_series splits the rows by
+                self.rec.log(path, self._rr.SeriesLines(names=channels), static=True)
+            elif known != tuple(channels):
+                raise ValueError(f"{path}: channels changed from {known} to {tuple(channels)}")
+            block = np.column_stack(columns)
             self.rec.send_columns(
-                f"{SERIES_ROOT}/{name}",
-                indexes=index,
-                columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=float)),
+                path,
+                indexes=[rr.TimeColumn(TIMELINE, duration=times_s)],
+                columns=rr.Scalars.columns(scalars=block.ravel()).partition(
+                    np.full(len(times_s), block.shape[1])
+                ),
             )
 
     def send_frames(self, times_s: np.ndarray, signals: np.ndarray, names: Sequence[str]) -> None:
@@ -277,7 +306,8 @@ def _blueprint(geometry: VehicleGeometry | None):
             rrb.TimeSeriesView(name="slip angle", origin=f"/{s}/tyres/slip_angle_rad"),
             rrb.TimeSeriesView(name="lateral force", origin=f"/{s}/tyres/lateral_force_n"),
             rrb.TimeSeriesView(name="speed", origin=f"/{s}/speed"),
-            rrb.TimeSeriesView(name="body", origin=f"/{s}/body"),
+            rrb.TimeSeriesView(name="roll", origin=f"/{s}/body/roll"),
+            rrb.TimeSeriesView(name="yaw rate, lateral accel", origin=f"/{s}/body/motion"),
         ),
     )
     scene = rrb.Spatial3DView(name="vehicle", origin="/world", time_ranges=[upto_now])
@@ -299,37 +329,49 @@ def _blueprint(geometry: VehicleGeometry | None):
 
 
 def read_series(rrd_path: str | Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """Every scalar series in a recording: ``{entity under series/: (time_s, values)}``.
+    """Every scalar series in a recording: ``{"<entity>/<channel>": (time_s, values)}``.
 
     Read through rerun's own chunk API (``rerun.chunk.RrdReader``): what the
-    file holds, not what the writer meant to write.
+    file holds, not what the writer meant to write. An entity's rows are split
+    into channels by its static ``SeriesLines`` names.
     """
     import pyarrow as pa
     from rerun.chunk import RrdReader
 
+    names: dict[str, list[str]] = {}
     parts: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
     prefix = f"/{SERIES_ROOT}/"
     for chunk in RrdReader(str(rrd_path)).stream():
         entity = chunk.entity_path
-        if not entity.startswith(prefix) or chunk.is_static:
+        if not entity.startswith(prefix):
             continue
         batch = chunk.to_record_batch()
-        names = batch.schema.names
-        if TIMELINE not in names or "Scalars:scalars" not in names:
+        cols = batch.schema.names
+        if chunk.is_static:
+            if "SeriesLines:names" in cols:
+                names[entity] = batch.column(cols.index("SeriesLines:names"))[0].as_py()
             continue
-        t_col = batch.column(names.index(TIMELINE))
-        t_ns = t_col.cast(pa.int64()).to_numpy(zero_copy_only=False)
-        scalars = batch.column(names.index("Scalars:scalars"))
-        values = scalars.flatten().to_numpy(zero_copy_only=False)
-        if len(values) != len(t_ns):  # one scalar per row is this recorder's layout
-            raise ValueError(f"{entity}: expected one scalar per row")
-        parts.setdefault(entity[len(prefix) :], []).append((t_ns, values))
+        if TIMELINE not in cols or "Scalars:scalars" not in cols:
+            continue
+        t_ns = batch.column(cols.index(TIMELINE)).cast(pa.int64()).to_numpy(zero_copy_only=False)
+        scalars = batch.column(cols.index("Scalars:scalars"))
+        width = len(scalars[0]) if len(scalars) else 0
+        lengths = np.diff(scalars.offsets.to_numpy(zero_copy_only=False))
+        if np.any(lengths != width):
+            raise ValueError(f"{entity}: rows of different widths")
+        values = scalars.flatten().to_numpy(zero_copy_only=False).reshape(len(t_ns), width)
+        parts.setdefault(entity, []).append((t_ns, values))
     out = {}
-    for name, blocks in parts.items():
+    for entity, blocks in parts.items():
         t_ns = np.concatenate([b[0] for b in blocks])
         values = np.concatenate([b[1] for b in blocks])
         order = np.argsort(t_ns, kind="stable")
-        out[name] = (t_ns[order] * 1e-9, values[order])
+        channels = names.get(entity) or [str(i) for i in range(values.shape[1])]
+        if len(channels) != values.shape[1]:
+            raise ValueError(f"{entity}: {len(channels)} names for {values.shape[1]} scalars")
+        base = entity[len(prefix) :]
+        for j, channel in enumerate(channels):
+            out[f"{base}/{channel}"] = (t_ns[order] * 1e-9, values[order, j])
     return out
 
 

@@ -249,11 +249,20 @@ class RunResult:
         )
 
 
-_SIGNAL_ENTITIES = {
-    "front_steer_rad": "steering/front_rad",
-    "rear_steer_rad": "steering/rear_rad",
+# plant signal -> series name; the parent path is the recording entity (one row of scalars
+# per time, all channels of an entity at one rate), the leaf the channel's name
+_SIGNAL_SERIES = {
+    "x_m": "body/pose/x_m",
+    "y_m": "body/pose/y_m",
+    "yaw_rad": "body/pose/yaw_rad",
     "forward_speed_mps": "speed/forward_mps",
     "lateral_speed_mps": "speed/lateral_mps",
+    "yaw_rate_radps": "body/motion/yaw_rate_radps",
+    "lateral_accel_mps2": "body/motion/lateral_accel_mps2",
+    "roll_rad": "body/roll/roll_rad",
+    "roll_rate_radps": "body/roll/roll_rate_radps",
+    "front_steer_rad": "steering/front_rad",
+    "rear_steer_rad": "steering/rear_rad",
 }
 
 
@@ -267,30 +276,30 @@ def series_columns(
     commands: tuple[np.ndarray, ...],
     measured: tuple[np.ndarray, ...],
 ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """The recording's entity layout: physics-rate rows at ``t``, control-rate ones at ``tc``."""
+    """The recording's series: physics-rate ones at ``t``, control-rate ones at ``tc``.
+
+    Keys are ``<entity>/<channel>``; the channels of one entity share one time
+    base, so the recorder sends each entity as one row of scalars per time.
+    """
     s_m, offset, heading, kappa = errors
     front_cmd, rear_cmd, speed_cmd = commands
     meas_off, meas_head, v_ref = measured
     out = {
         "errors/offset_m": (t, offset),
         "errors/heading_error_rad": (t, heading),
-        "errors/measured_offset_m": (tc, meas_off),
-        "errors/measured_heading_error_rad": (tc, meas_head),
+        "errors/measured/offset_m": (tc, meas_off),
+        "errors/measured/heading_error_rad": (tc, meas_head),
         "path/s_m": (t, s_m),
         "path/curvature_per_m": (t, kappa),
-        "steering/front_cmd_rad": (t, front_cmd),
-        "steering/rear_cmd_rad": (t, rear_cmd),
-        "speed/cmd_mps": (t, speed_cmd),
-        "speed/ref_mps": (tc, v_ref),
+        "steering/command/front_rad": (t, front_cmd),
+        "steering/command/rear_rad": (t, rear_cmd),
+        "speed/command/speed_mps": (t, speed_cmd),
+        "speed/reference/speed_mps": (tc, v_ref),
     }
     for i, name in enumerate(names):
-        if name in _SIGNAL_ENTITIES:
-            entity = _SIGNAL_ENTITIES[name]
-        elif "/" in name:
-            entity = f"tyres/{name}"
-        else:
-            entity = f"body/{name}"
-        out[entity] = (t, signals[:, i])
+        # per-wheel channels are "<signal>/<wheel>": one entity per signal, a channel per wheel
+        key = _SIGNAL_SERIES.get(name, f"tyres/{name}" if "/" in name else f"body/other/{name}")
+        out[key] = (t, signals[:, i])
     return out
 
 
@@ -319,8 +328,8 @@ def make_scenario_plant(scenario: Scenario) -> Any:
     from concic.plants import PLANT_KINDS, make_plant
 
     options = dict(scenario.plant_options)
-    available = [k for k in PLANT_KINDS if k != scenario.plant and plant_available(k)]
     if not plant_available(scenario.plant):
+        available = [k for k in PLANT_KINDS if k != scenario.plant and plant_available(k)]
         raise InputError(
             scenario.source,
             "plant",
@@ -502,8 +511,7 @@ def simulate(
             return
         buf.fill_errors(path, buf.rows)
         sl, cs = slice(sent[0], buf.rows), slice(sent[1], buf.ctrl)
-        for entity, (t_arr, values) in buf.columns(sl, cs).items():
-            recorder.send_series(t_arr, {entity: values})
+        recorder.send_series(buf.columns(sl, cs))
         recorder.send_frames(buf.time[sl], buf.signals[sl], names)
         sent[0], sent[1] = buf.rows, buf.ctrl
 
