@@ -298,8 +298,9 @@ def run_study(
         lambda _t, z: big @ z + forcing,
         (0.0, horizon_s),
         np.zeros(big.shape[0]),
-        method="Radau",  # steer lag and tyre modes are 10-60 1/s apart: mildly stiff
-        jac=big,
+        # Not stiff: the fastest mode (tyres, 60 1/s on concic3) is a decade from the slowest.
+        # Radau stalled in tiny steps once the response settled (5e5 evaluations over 8 s).
+        method="DOP853",
         t_eval=time_s,
         rtol=1e-10,
         atol=1e-13 * max(step_rad, 1e-12),

@@ -1,0 +1,264 @@
+"""Chapter 6 sensitivity: derivatives, forward sensitivities, thesis findings, CLI contract."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+from concic.cli import main
+from concic.dynamics.linear import linear6, steady_yaw_rate_gain, steer_map
+from concic.sensitivity import (
+    PARAMETER_NAMES,
+    PARAMETERS,
+    VECTORS,
+    matrix_derivatives,
+    nominal_parameters,
+    run_study,
+    sixth_order_matrices,
+)
+from concic.vehicles import PRESETS
+
+ROLL_PARAMETERS = ("M_s", "I_x", "K_phi", "D_phi", "h")
+
+
+def perturbed(v, speed, name, factor):
+    """(vehicle, speed) with parameter ``name`` multiplied by ``factor``."""
+    field = PARAMETERS[name]
+    if field is None:
+        return v, speed * factor
+    return v.replace(**{field: getattr(v, field) * factor}), speed
+
+
+def step_response(v, speed, mode, step_rad, time_s):
+    """The foundation's linear6 step response, exact on a uniform grid (matrix exponential)."""
+    a_mat, b_mat = linear6(v, speed)
+    u = step_rad * steer_map(mode)[:, 0]
+    n = a_mat.shape[0]
+    big = np.zeros((n + 1, n + 1))
+    big[:n, :n] = a_mat
+    big[:n, n] = b_mat @ u
+    phi = scipy.linalg.expm(big * (time_s[1] - time_s[0]))
+    z = np.zeros(n + 1)
+    z[n] = 1.0
+    out = np.empty((len(time_s), n))
+    for k in range(len(time_s)):
+        out[k] = z[:n]
+        z = phi @ z
+    return out
+
+
+@pytest.mark.parametrize("name,speed", [("concic3", 1.0), ("car_us", 20.0), ("tricycle", 1.5)])
+def test_matrices_are_the_foundations_linear6(name, speed):
+    v = PRESETS[name]
+    a_mat, b_mat = sixth_order_matrices(nominal_parameters(v, speed), v.steer_lag_s)
+    a_ref, b_ref = linear6(v, speed)
+    scale = np.abs(a_ref).max()
+    assert np.allclose(a_mat, a_ref, rtol=1e-12, atol=1e-12 * scale)
+    assert np.allclose(b_mat, b_ref, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("name,speed", [("concic3", 1.0), ("car_os", 25.0)])
+def test_matrix_derivatives_match_central_differences_of_linear6(name, speed):
+    v = PRESETS[name]
+    d_a, d_b = matrix_derivatives(nominal_parameters(v, speed), v.steer_lag_s)
+    rel = 1e-5
+    for j, pname in enumerate(PARAMETER_NAMES):
+        hi = linear6(*perturbed(v, speed, pname, 1 + rel))
+        lo = linear6(*perturbed(v, speed, pname, 1 - rel))
+        alpha = nominal_parameters(v, speed)[j]
+        fd_a = (hi[0] - lo[0]) / (2 * rel * alpha)
+        fd_b = (hi[1] - lo[1]) / (2 * rel * alpha)
+        tol = 1e-6 * max(np.abs(fd_a).max(), 1e-12)
+        assert np.abs(d_a[j] - fd_a).max() <= tol, pname
+        assert np.allclose(d_b[j], fd_b, atol=1e-9)  # B holds only 1/tau: no parameter
+
+
+def test_chain_rule_entries_closed_form():
+    """Entries where one coefficient of (6.28) depends on several parameters, by hand."""
+    v = PRESETS["concic3"]
+    speed = 1.3
+    alpha = nominal_parameters(v, speed)
+    d_a, _ = matrix_derivatives(alpha, v.steer_lag_s)
+    m, m_s, i_x, i_z = v.mass_kg, v.sprung_mass_kg, v.roll_inertia_kgm2, v.yaw_inertia_kgm2
+    c_f, c_r = v.cornering_stiffness_front_n_per_rad, v.cornering_stiffness_rear_n_per_rad
+    a, b, h = v.cg_to_front_m, v.cg_to_rear_m, v.roll_arm_m
+    big_i = i_x * m - (m_s * h) ** 2  # (6.29)
+    j = PARAMETER_NAMES.index
+    # A[0,0] = -I_x (C_f + C_r) / (V I): h reaches it only through I.
+    want = -i_x * (c_f + c_r) / speed * (2 * m_s**2 * h) / big_i**2
+    assert d_a[j("h"), 0, 0] == pytest.approx(want, rel=1e-12)
+    # A[1,1] = -(a^2 C_f + b^2 C_r) / (I_z V)
+    assert d_a[j("a"), 1, 1] == pytest.approx(-2 * a * c_f / (i_z * speed), rel=1e-12)
+    # A[1,0] = (b C_r - a C_f) / (I_z V): d/dV
+    assert d_a[j("V"), 1, 0] == pytest.approx(-(b * c_r - a * c_f) / (i_z * speed**2), rel=1e-12)
+    # A[2,1] = (M (-M_s h V) - M_s h ((b C_r - a C_f)/V - M V)) / I: M enters twice and via I.
+    num = m * (-m_s * h * speed) - m_s * h * ((b * c_r - a * c_f) / speed - m * speed)
+    d_num = -m_s * h * speed + m_s * h * speed
+    want = d_num / big_i - num * i_x / big_i**2
+    assert d_a[j("M"), 2, 1] == pytest.approx(want, rel=1e-10, abs=1e-15)
+
+
+@pytest.mark.parametrize("name,speed,mode", [("concic3", 1.0, None), ("car_us", 20.0, None)])
+def test_sensitivities_match_central_differences_of_the_simulation(name, speed, mode):
+    v = PRESETS[name]
+    study = run_study(v, speed, horizon_s=2.0, step_deg=10.0, steer_mode=mode, n_samples=201)
+    t = study.time_s
+    x0 = step_response(v, speed, study.steer_mode, study.step_rad, t)
+    assert np.abs(study.nominal - x0).max() <= 1e-8 * np.abs(x0).max()
+    rel = 1e-4
+    size = np.maximum(np.abs(x0).max(axis=0), 1e-4 * np.abs(x0).max())  # rear lag may be 0
+    for j, pname in enumerate(PARAMETER_NAMES):
+        hi = step_response(
+            *perturbed(v, speed, pname, 1 + rel), study.steer_mode, study.step_rad, t
+        )
+        lo = step_response(
+            *perturbed(v, speed, pname, 1 - rel), study.steer_mode, study.step_rad, t
+        )
+        mu_fd = (hi - lo) / (2 * rel)  # dx / d ln(alpha_j)
+        mu = study.sensitivity[j] * study.alpha[j]
+        for i in range(6):
+            ref = np.abs(mu_fd[:, i]).max()
+            err = np.abs(mu[:, i] - mu_fd[:, i]).max()
+            if ref > 1e-6 * size[i]:
+                assert err <= 1e-4 * ref, (pname, i, err / ref)
+            else:  # a state the parameter does not reach (the steering lag states)
+                assert np.abs(mu[:, i]).max() <= 1e-6 * size[i], (pname, i)
+
+
+def test_long_horizon_yaw_rate_sensitivity_is_that_of_the_steady_turn():
+    """After the transient, dOmega/d alpha is the derivative of (V/L)/(1 + A_s V^2) delta."""
+    v, speed = PRESETS["car_us"], 20.0
+    study = run_study(v, speed, horizon_s=8.0, step_deg=2.0, n_samples=401)
+    rel = 1e-5
+    for j, pname in enumerate(PARAMETER_NAMES):
+        gains = [steady_yaw_rate_gain(*perturbed(v, speed, pname, f)) for f in (1 + rel, 1 - rel)]
+        want = (gains[0] - gains[1]) / (2 * rel * study.alpha[j]) * study.step_rad
+        got = study.sensitivity[j, -1, 1]
+        scale = steady_yaw_rate_gain(v, speed) * study.step_rad / study.alpha[j]
+        assert got == pytest.approx(want, abs=1e-6 * scale), pname
+    # the steady turn knows no inertia and no roll: those sensitivities die out
+    for pname in ("I_z", "I_x", "D_phi", "K_phi", "M_s", "h"):
+        j = PARAMETER_NAMES.index(pname)
+        assert abs(study.delta_x[j, -1, 1]) < 1e-6 * abs(study.nominal[-1, 1]), pname
+
+
+def test_scaling_all_masses_and_forces_together_changes_nothing():
+    """Every term of (6.17)-(6.19) is linear in [M, M_s, I_x, I_z, C_f, C_r, K_phi, D_phi]
+    (M_s g h with M_s), so scaling them all by one factor leaves the motion unchanged:
+    sum_j alpha_j lambda_j = 0 over alpha_1 and alpha_2 (Euler), hence Delta x^(1) = -Delta x^(2)
+    and equal L2 measures. M_s and h enter only as the product M_s h: equal log-sensitivities.
+    """
+    study = run_study(PRESETS["car_os"], 25.0, n_samples=201)
+    mu = study.sensitivity * study.alpha[:, None, None]
+    size = np.abs(study.nominal).max(axis=0) + 1e-300
+    members = [PARAMETER_NAMES.index(p) for p in VECTORS["alpha_1"] + VECTORS["alpha_2"]]
+    total = mu[members].sum(axis=0)
+    assert np.all(np.abs(total).max(axis=0) <= 1e-7 * size)
+    assert np.abs(mu[members]).max() > 1e-2 * size.max()  # the terms themselves are not small
+    assert np.allclose(study.l2_measure("alpha_1"), study.l2_measure("alpha_2"), rtol=1e-5)
+    m_s, h = PARAMETER_NAMES.index("M_s"), PARAMETER_NAMES.index("h")
+    assert np.all(np.abs(mu[m_s] - mu[h]).max(axis=0) <= 1e-7 * size)
+
+
+def test_concic3_roll_parameters_barely_move_lateral_and_yaw_motion():
+    """Thesis 6.5-6.6: with CONCIC III's small roll number the roll parameters leave V_w
+    and Omega almost unchanged, while the geometric-kinematic parameters V, a, b dominate."""
+    study = run_study(PRESETS["concic3"])  # 1 m/s, +20 %, 10 deg counter-phase steps, 2 s
+    eff = study.relative_effect()
+    j = {p: PARAMETER_NAMES.index(p) for p in PARAMETER_NAMES}
+    ranking = study.ranking()
+    for state, col in (("lateral_speed_mps", 0), ("yaw_rate_radps", 1)):
+        roll = max(eff[j[p], col] for p in ROLL_PARAMETERS)
+        dominant = min(eff[j[p], col] for p in ("V", "a", "b"))
+        assert roll < 0.1 * dominant, state
+        assert set(ranking[state][:3]) == {"V", "a", "b"}, ranking[state]
+    # Omega: a roll parameter's change is below 0.1 % of the yaw rate itself
+    assert max(eff[j[p], 1] for p in ROLL_PARAMETERS) < 1e-3
+    # ...yet they do shape the roll transient (figs 6.4, 6.5, 6.10, 6.11, 6.15)
+    assert min(eff[j[p], 2] for p in ROLL_PARAMETERS) > 0.05
+    # forward speed increases the yaw rate (fig 6.16), a longer wheelbase lowers it (6.13-6.14)
+    assert study.delta_x[j["V"], -1, 1] > 0.1 * study.nominal[-1, 1] > 0
+    assert study.delta_x[j["a"], -1, 1] < 0 and study.delta_x[j["b"], -1, 1] < 0
+
+
+def run_json(capsys, *argv) -> dict:
+    assert main(["sensitivity", *argv, "--json"]) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_cli_json_and_files(capsys, tmp_path):
+    data = run_json(
+        capsys, "--vehicle", "concic3", "--speed", "1.5", "--perturb", "0.1", "--out", str(tmp_path)
+    )
+    assert data["vehicle"] == "concic3" and data["speed_mps"] == 1.5 and data["perturb"] == 0.1
+    assert set(data["parameters"]) == set(PARAMETER_NAMES)
+    assert data["parameters"]["M"]["delta"] == pytest.approx(15.0)
+    assert set(data["l2_measures"]) >= set(VECTORS)
+    assert set(data["ranking"]) == {"lateral_speed_mps", "yaw_rate_radps", "roll_rate_radps"}
+    names = {p.rsplit("/", 1)[-1] for p in data["written"]}
+    assert {"sensitivity_trajectories.csv", "l2_measures.csv", "l2_alpha_3.png"} <= names
+    assert {f"param_{p}.png" for p in PARAMETER_NAMES} <= names
+    # the trajectory table holds the nominal response and the per-parameter Delta x
+    rows = np.genfromtxt(tmp_path / "sensitivity_trajectories.csv", delimiter=",", names=True)
+    assert rows["time_s"][-1] == pytest.approx(2.0)
+    dx_final = data["parameters"]["V"]["delta_x_final"]["yaw_rate_radps"]
+    assert rows["dx_V_yaw_rate_radps"][-1] == pytest.approx(dx_final, rel=1e-12)
+
+
+def test_cli_text_report(capsys):
+    assert main(["sensitivity", "--vehicle", "tricycle", "--horizon", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "front steer step" in out and "Ranking" in out and "alpha_3" in out
+
+
+@pytest.mark.parametrize(
+    "argv,needle",
+    [
+        (["--vehicle", "nope"], "unknown preset"),
+        (["--vehicle", "concic3", "--speed", "0"], "--speed"),
+        (["--vehicle", "concic3", "--speed", "-2"], "--speed"),
+        (["--vehicle", "concic3", "--speed", "fast"], "--speed"),
+        (["--vehicle", "concic3", "--perturb", "1.5"], "--perturb"),
+        (["--vehicle", "concic3", "--perturb", "nan"], "--perturb"),
+        (["--vehicle", "concic3", "--horizon", "0"], "--horizon"),
+        (["--vehicle", "concic3", "--horizon", "1e9"], "--horizon"),
+        (["--vehicle", "concic3", "--step-deg", "x"], "--step-deg"),
+        (["--vehicle", "concic3", "--step-deg", "60"], "--step-deg"),
+        (["--vehicle", "car_us", "--steer-mode", "rear"], "--steer-mode"),
+        (["--vehicle", "diffdrive"], "layout"),
+    ],
+)
+def test_bad_input_one_line_exit_2(capsys, argv, needle):
+    assert main(["sensitivity", *argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert needle in err and "\n" not in err and "Traceback" not in err
+
+
+def test_zero_steering_lag_is_refused(capsys, tmp_path):
+    f = tmp_path / "nolag.toml"
+    f.write_text('name = "nolag"\nbase = "concic3"\nsteer_lag_s = 0.0\n')
+    assert main(["sensitivity", "--vehicle", str(f)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "steer_lag_s" in err and "\n" not in err
+
+
+def test_first_order_change_tracks_a_real_small_perturbation():
+    """Delta x = lambda Delta alpha (6.34) is the first-order term: at +1 % its error against
+    re-simulating the perturbed model is second order, about 1 % of the change itself."""
+    v, speed = PRESETS["concic3"], 1.0
+    study = run_study(v, speed, perturb=0.01, n_samples=201)
+    t = study.time_s
+    x0 = step_response(v, speed, study.steer_mode, study.step_rad, t)
+    for pname in ("V", "b", "C_f"):
+        j = PARAMETER_NAMES.index(pname)
+        x1 = step_response(*perturbed(v, speed, pname, 1.01), study.steer_mode, study.step_rad, t)
+        real = x1 - x0
+        err = np.abs(study.delta_x[j] - real).max(axis=0)
+        size = np.abs(real).max(axis=0)
+        keep = size > 1e-9
+        assert np.all(err[keep] <= 0.05 * size[keep]), pname
+        assert math.isfinite(err.sum())
