@@ -11,7 +11,11 @@ and deceleration bounds. With ``max_decel_mps2`` given to
 ``curvature_speed_limit``, each previewed point also allows for the braking
 distance to it, min over d of sqrt(v_lim(s + d)^2 + 2 a_dec d): a vehicle
 that brakes at a_dec then reaches the curve at v_lim whenever the preview
-covers the braking distance (v_max^2 - v_lim^2) / (2 a_dec).
+covers the braking distance (v_max^2 - v_lim^2) / (2 a_dec). A speed loop
+trails a ramp of the command by some lag t_lag, so the vehicle covers
+V t_lag more before it follows: ``reaction_m`` = V t_lag is taken off each
+distance, min over d of sqrt(v_lim(s + d)^2 + 2 a_dec max(d - V t_lag, 0)),
+as a stopping distance adds the reaction distance to the braking one.
 
 ``curvature_speed_limit`` and ``RateLimiter`` are the one implementation:
 the scenario runner's curvature speed reference and the composable
@@ -26,14 +30,13 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+import numpy as np
+
 from concic.errors import InputError
 from concic.paths.base import Path
 from concic.types import Command, Observation, SteerCommand
 from concic.vehicles import Vehicle
 from controllers.base import Params, param
-
-PREVIEW_SAMPLE_SPACING_M = 0.1
-"""Curvature samples along the preview are at most this far apart (m), never fewer than 9."""
 
 
 def curvature_speed_limit(
@@ -45,20 +48,35 @@ def curvature_speed_limit(
     max_lateral_accel_mps2: float,
     min_speed_mps: float = 0.0,
     max_decel_mps2: float | None = None,
+    reaction_m: float = 0.0,
 ) -> float:
-    """The speed the lateral-acceleration bound allows at s, looking preview_m ahead."""
-    n = max(9, math.ceil(preview_m / PREVIEW_SAMPLE_SPACING_M) + 1)
-    v = max_speed_mps
-    for i in range(n):
-        d = preview_m * i / (n - 1)
-        kappa = abs(path.curvature(s_m + d))
-        if kappa <= 1e-9:
-            continue
-        v_sq = max_lateral_accel_mps2 / kappa
-        if max_decel_mps2 is not None:
-            v_sq += 2.0 * max_decel_mps2 * d
-        v = min(v, math.sqrt(v_sq))
-    return max(min_speed_mps, v)
+    """The speed the lateral-acceleration bound allows at s, looking preview_m ahead.
+
+    Curvature is linear between the path's nodes, so the largest |kappa| of
+    the window sits on a node or an end of the window: those are the points
+    looked at (the braking-aware minimum is then exact to a node spacing).
+    """
+    d = preview_window_points(path, s_m, preview_m)
+    kappa = np.abs(np.array([path.curvature(s_m + float(x)) for x in d]))
+    curved = kappa > 1e-9
+    if not np.any(curved):
+        return max(min_speed_mps, max_speed_mps)
+    v_sq = max_lateral_accel_mps2 / kappa[curved]
+    if max_decel_mps2 is not None:
+        v_sq = v_sq + 2.0 * max_decel_mps2 * np.maximum(d[curved] - reaction_m, 0.0)
+    return max(min_speed_mps, min(max_speed_mps, math.sqrt(float(np.min(v_sq)))))
+
+
+def preview_window_points(path: Path, s_m: float, preview_m: float) -> np.ndarray:
+    """Distances ahead of s (0 and preview_m included) of every path node within the window."""
+    offsets = path.s_m - s_m
+    if path.closed:
+        length = path.length_m
+        offsets = np.remainder(offsets, length)
+        laps = int(preview_m // length) + 1
+        offsets = np.concatenate([offsets + k * length for k in range(laps)])
+    inside = offsets[(offsets > 0.0) & (offsets < preview_m)]
+    return np.unique(np.concatenate([[0.0, preview_m], inside]))
 
 
 class RateLimiter:
@@ -104,6 +122,12 @@ class SpeedRegulatedParams(Params):
     max_accel_mps2: float = param(1.0, "acceleration bound (m/s^2)", low=0.0, low_inclusive=False)
     max_decel_mps2: float = param(2.0, "deceleration bound (m/s^2)", low=0.0, low_inclusive=False)
     preview_m: float = param(2.0, "how far ahead curvature is looked at (m)", low=0.0)
+    speed_lag_s: float = param(
+        0.5,
+        "how long the plant's speed loop trails a speed ramp (s); braking is planned to start "
+        "V * speed_lag_s later (the analytic plants' loop, a double pole at -4 1/s: 2/4 s)",
+        low=0.0,
+    )
     braking_aware: bool = param(
         True, "allow for the braking distance to each previewed point (see module docstring)"
     )
@@ -168,6 +192,7 @@ class SpeedRegulatedController:
             max_lateral_accel_mps2=p.max_lateral_accel_mps2,
             min_speed_mps=min(p.min_speed_mps, v_max),
             max_decel_mps2=p.max_decel_mps2 if p.braking_aware else None,
+            reaction_m=abs(observation.state.forward_speed_mps) * p.speed_lag_s,
         )
 
     def __call__(self, observation: Observation) -> Command:
