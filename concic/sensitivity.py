@@ -428,3 +428,261 @@ def write_figures(study: SensitivityStudy, out_dir) -> list:
         plt.close(fig)
         paths.append(path)
     return paths
+
+
+# --- beyond the thesis: sensitivity of closed-loop tracking ---------------------------------
+
+CLOSED_LOOP_PARAMETERS: dict[str, str] = {
+    **{name: f for name, f in PARAMETERS.items() if f is not None},
+    "tau": "steer_lag_s",  # the actuator lag the path loop must live with
+}
+"""The chapter 6 vehicle parameters plus the steering lag. The forward speed is the
+scenario's own setting (``--set speed.speed_mps=...``), not a vehicle parameter."""
+
+CLOSED_LOOP_METRICS = ("rms_offset_m", "max_abs_offset_m")
+
+
+@dataclass(frozen=True)
+class ClosedLoopRun:
+    """One run of the scenario: the plant's ``parameter`` scaled by ``factor``."""
+
+    parameter: str | None  # None: the nominal run
+    factor: float
+    status: str  # the runner's status, or "invalid" when the perturbed vehicle is refused
+    reason: str
+    metrics: tuple[float, ...]  # CLOSED_LOOP_METRICS order; NaN when not run
+    end_time_s: float = 0.0
+
+    @property
+    def completed(self) -> bool:
+        return self.status == "completed"
+
+
+@dataclass(frozen=True)
+class ClosedLoopStudy:
+    """The scenario's tracking metrics with each plant parameter at (1 +/- perturb) x nominal.
+
+    Only the plant is perturbed: the controller is built and reset with the
+    scenario's nominal vehicle, as a controller designed on nominal data
+    meets a vehicle whose real parameters differ. Every run draws the same
+    noise (``default_rng(scenario.seed)``), so a change is the parameter's
+    doing, not another noise sample's.
+    """
+
+    scenario: Any  # concic.scenario.Scenario
+    perturb: float
+    parameters: tuple[str, ...]
+    nominal: ClosedLoopRun
+    plus: tuple[ClosedLoopRun, ...]
+    minus: tuple[ClosedLoopRun, ...]
+
+    def change(self, metric: str) -> np.ndarray:
+        """(n_par, 2): metric at +perturb and at -perturb minus nominal; NaN if not completed."""
+        k = CLOSED_LOOP_METRICS.index(metric)
+        nom = self.nominal.metrics[k]
+        out = np.full((len(self.parameters), 2), np.nan)
+        for j, runs in enumerate(zip(self.plus, self.minus, strict=True)):
+            for s, run in enumerate(runs):
+                if run.completed:
+                    out[j, s] = run.metrics[k] - nom
+        return out
+
+    def relative_change(self, metric: str) -> np.ndarray:
+        nom = self.nominal.metrics[CLOSED_LOOP_METRICS.index(metric)]
+        return self.change(metric) / nom if nom > 0 else self.change(metric) * np.nan
+
+    def elasticity(self, metric: str) -> np.ndarray:
+        """d ln(metric) / d ln(alpha_j) by central difference over +/- perturb: (n_par,)."""
+        rel = self.relative_change(metric)
+        return (rel[:, 0] - rel[:, 1]) / (2.0 * self.perturb)
+
+    def effect(self, metric: str) -> np.ndarray:
+        """max(|Delta+|, |Delta-|) / nominal; inf where a perturbed run did not complete."""
+        rel = np.abs(self.relative_change(metric))
+        failed = np.array(
+            [not (p.completed and m.completed) for p, m in zip(self.plus, self.minus, strict=True)]
+        )
+        return np.where(failed, np.inf, np.nanmax(np.nan_to_num(rel, nan=0.0), axis=1))
+
+    def ranking(self) -> dict[str, list[str]]:
+        """Parameters by decreasing effect on each metric; failed runs first."""
+        return {
+            metric: [self.parameters[j] for j in np.argsort(-self.effect(metric), kind="stable")]
+            for metric in CLOSED_LOOP_METRICS
+        }
+
+    def to_dict(self) -> dict[str, Any]:
+        sc = self.scenario
+
+        def run_dict(run: ClosedLoopRun) -> dict[str, Any]:
+            out = {"factor": run.factor, "status": run.status, "reason": run.reason}
+            for k, metric in enumerate(CLOSED_LOOP_METRICS):
+                out[metric] = None if math.isnan(run.metrics[k]) else run.metrics[k]
+            return out
+
+        params = {}
+        for j, name in enumerate(self.parameters):
+            field = CLOSED_LOOP_PARAMETERS[name]
+            entry: dict[str, Any] = {
+                "field": field,
+                "nominal": float(getattr(sc.vehicle, field)),
+                "plus": run_dict(self.plus[j]),
+                "minus": run_dict(self.minus[j]),
+            }
+            for metric in CLOSED_LOOP_METRICS:
+                rel = self.relative_change(metric)[j]
+                el = self.elasticity(metric)[j]
+                entry[metric] = {
+                    "relative_change_plus": None if math.isnan(rel[0]) else float(rel[0]),
+                    "relative_change_minus": None if math.isnan(rel[1]) else float(rel[1]),
+                    "elasticity": None if math.isnan(el) else float(el),
+                }
+            params[name] = entry
+        return {
+            "scenario": sc.name,
+            "source": sc.source,
+            "plant": sc.plant,
+            "controller": sc.controller.name,
+            "vehicle": sc.vehicle.name,
+            "perturb": self.perturb,
+            "perturbed": "plant only; the controller keeps the nominal vehicle",
+            "nominal": run_dict(self.nominal),
+            "parameters": params,
+            "ranking": self.ranking(),
+        }
+
+
+def _closed_loop_run(scenario: Any, parameter: str | None, factor: float) -> ClosedLoopRun:
+    from concic.plants import make_plant
+    from concic.runner import simulate
+
+    vehicle = scenario.vehicle
+    if parameter is not None:
+        field = CLOSED_LOOP_PARAMETERS[parameter]
+        try:
+            vehicle = vehicle.replace(**{field: getattr(vehicle, field) * factor})
+        except InputError as err:
+            return ClosedLoopRun(parameter, factor, "invalid", err.message, (math.nan,) * 2)
+    plant = make_plant(
+        scenario.plant, vehicle, scenario.simulation.physics_dt_s, **dict(scenario.plant_options)
+    )
+    result = simulate(scenario, plant=plant)
+    metrics = tuple(float(result.summary[m]) for m in CLOSED_LOOP_METRICS)
+    return ClosedLoopRun(
+        parameter, factor, result.status, result.reason, metrics, result.end_time_s
+    )
+
+
+def run_closed_loop_study(
+    scenario: Any,
+    perturb: float = 0.2,
+    overrides: tuple[str, ...] = (),
+    parameters: tuple[str, ...] | None = None,
+) -> ClosedLoopStudy:
+    """Run ``scenario`` (a Scenario or a file) nominally and with each plant parameter scaled
+    by 1 + perturb and 1 - perturb: 1 + 2 n_par runs of the runner's loop, nothing written."""
+    from concic.scenario import Scenario, load_scenario
+
+    if not (math.isfinite(perturb) and 0.0 < perturb < 1.0):
+        raise InputError(
+            "--perturb", "perturb", f"must be > 0 and < 1 with --scenario, got {perturb!r}"
+        )
+    if not isinstance(scenario, Scenario):
+        scenario = load_scenario(scenario, overrides)
+    elif overrides:
+        raise InputError("--set", "set", "apply overrides when loading the scenario file")
+    names = tuple(CLOSED_LOOP_PARAMETERS) if parameters is None else tuple(parameters)
+    for name in names:
+        if name not in CLOSED_LOOP_PARAMETERS:
+            allowed = ", ".join(CLOSED_LOOP_PARAMETERS)
+            raise InputError("parameters", name, f"unknown parameter; allowed: {allowed}")
+    nominal = _closed_loop_run(scenario, None, 1.0)
+    if not nominal.completed:
+        raise SimulationError(
+            nominal.end_time_s,
+            f"the nominal run of {scenario.name} did not complete ({nominal.status}): "
+            f"{nominal.reason}",
+        )
+    plus = tuple(_closed_loop_run(scenario, name, 1.0 + perturb) for name in names)
+    minus = tuple(_closed_loop_run(scenario, name, 1.0 - perturb) for name in names)
+    return ClosedLoopStudy(scenario, perturb, names, nominal, plus, minus)
+
+
+def format_closed_loop_report(study: ClosedLoopStudy) -> str:
+    sc = study.scenario
+    nom = dict(zip(CLOSED_LOOP_METRICS, study.nominal.metrics, strict=True))
+    pct = 100 * study.perturb
+    lines = [
+        f"{sc.name}: {sc.controller.name} on {sc.plant} ({sc.vehicle.name}), each plant "
+        f"parameter +/-{pct:g} % under the nominal controller",
+        f"nominal: RMS offset {1000 * nom['rms_offset_m']:.4g} mm, "
+        f"max |offset| {1000 * nom['max_abs_offset_m']:.4g} mm",
+        "",
+        f"Relative change of the metric at +{pct:g} % / -{pct:g} %:",
+        f"  {'param':<7}{'nominal':>12}{'RMS +':>10}{'RMS -':>10}{'max +':>10}{'max -':>10}",
+    ]
+    rel = {m: study.relative_change(m) for m in CLOSED_LOOP_METRICS}
+    for j, name in enumerate(study.parameters):
+        value = getattr(sc.vehicle, CLOSED_LOOP_PARAMETERS[name])
+        cells = ""
+        for metric in CLOSED_LOOP_METRICS:
+            for s, run in enumerate((study.plus[j], study.minus[j])):
+                cells += (
+                    f"{100 * rel[metric][j, s]:9.2f}%" if run.completed else f"{run.status:>10}"
+                )
+        lines.append(f"  {name:<7}{value:>12.5g}{cells}")
+    failed = [r for r in study.plus + study.minus if not r.completed]
+    for run in failed:
+        lines.append(f"  {run.parameter} x {run.factor:g}: {run.status}: {run.reason}")
+    lines += ["", "Ranking (largest effect first):"]
+    for metric, names in study.ranking().items():
+        lines.append(f"  {metric:<17} " + " > ".join(names[:6]) + " > ...")
+    return "\n".join(lines)
+
+
+def write_closed_loop_csv(study: ClosedLoopStudy, out_dir) -> list:
+    import csv
+    from pathlib import Path
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / "closed_loop_sensitivity.csv"
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["parameter", "factor", "status", *CLOSED_LOOP_METRICS])
+        for run in (study.nominal, *study.plus, *study.minus):
+            w.writerow([run.parameter or "nominal", run.factor, run.status, *run.metrics])
+    return [path]
+
+
+def write_closed_loop_figure(study: ClosedLoopStudy, out_dir) -> list:
+    """Bars of the relative metric change per parameter, + and - perturbation."""
+    from pathlib import Path
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    x = np.arange(len(study.parameters))
+    fig, axes = plt.subplots(1, len(CLOSED_LOOP_METRICS), figsize=(12, 3.8), layout="constrained")
+    pct = 100 * study.perturb
+    for ax, metric in zip(axes, CLOSED_LOOP_METRICS, strict=True):
+        rel = 100 * study.relative_change(metric)
+        ax.bar(x - 0.2, rel[:, 0], 0.4, color="C3", label=f"+{pct:g} %")
+        ax.bar(x + 0.2, rel[:, 1], 0.4, color="C0", label=f"-{pct:g} %")
+        ax.axhline(0.0, color="k", lw=0.6)
+        ax.set_xticks(x, study.parameters)
+        ax.set_ylabel("change [%]")
+        ax.set_title(metric)
+    axes[0].legend()
+    fig.suptitle(
+        f"{study.scenario.name}: tracking metrics vs plant parameters "
+        f"({study.scenario.controller.name} on {study.scenario.plant})"
+    )
+    path = out_dir / "closed_loop_sensitivity.png"
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+    return [path]

@@ -13,6 +13,9 @@ import json
 from pathlib import Path
 
 from concic.commands.characterize import parse_float
+from concic.errors import InputError
+
+_OPEN_LOOP_ONLY = ("speed", "horizon", "step_deg", "steer_mode")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -23,7 +26,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "(--vehicle), or the change of a scenario's tracking metrics when each plant parameter "
         "is perturbed under the same controller (--scenario).",
     )
-    p.add_argument("--vehicle", required=True, metavar="NAME|FILE", help="preset or TOML file")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--vehicle", metavar="NAME|FILE", help="preset or TOML file")
+    src.add_argument("--scenario", metavar="SCENARIO", help="scenario TOML file (closed loop)")
     p.add_argument(
         "--speed", metavar="V", help="forward speed in m/s, > 0 (default: the vehicle's nominal)"
     )
@@ -41,12 +46,24 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="front | rear | both | counter (default: counter on double-steer vehicles, "
         "else front)",
     )
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="scenario override, as for concic run (with --scenario; repeatable)",
+    )
     p.add_argument("--out", metavar="DIR", help="write CSV tables and PNG figures to DIR")
     p.add_argument("--json", action="store_true", help="print the full result as JSON")
     p.set_defaults(handler=_run)
 
 
 def _run(args: argparse.Namespace) -> int:
+    if args.scenario is not None:
+        return _run_scenario(args)
+    if args.overrides:
+        raise InputError("--set", "set", "only applies with --scenario")
     from concic import sensitivity
     from concic.vehicles import resolve_vehicle
 
@@ -80,6 +97,35 @@ def _run(args: argparse.Namespace) -> int:
         print(json.dumps(data, indent=2))
     else:
         print(sensitivity.format_report(study))
+        if written:
+            print(f"\nwrote {len(written)} files to {args.out}/")
+    return 0
+
+
+def _run_scenario(args: argparse.Namespace) -> int:
+    from concic import sensitivity
+
+    for name in _OPEN_LOOP_ONLY:
+        if getattr(args, name) is not None:
+            flag = "--" + name.replace("_", "-")
+            raise InputError(flag, name, "only applies with --vehicle (the scenario sets it)")
+    study = sensitivity.run_closed_loop_study(
+        args.scenario,
+        perturb=parse_float(args.perturb, "--perturb", "perturb", "(a fraction)", low=0.0),
+        overrides=tuple(args.overrides),
+    )
+    written = []
+    if args.out:
+        out_dir = Path(args.out)
+        written = sensitivity.write_closed_loop_csv(
+            study, out_dir
+        ) + sensitivity.write_closed_loop_figure(study, out_dir)
+    if args.json:
+        data = study.to_dict()
+        data["written"] = [str(p) for p in written]
+        print(json.dumps(data, indent=2))
+    else:
+        print(sensitivity.format_closed_loop_report(study))
         if written:
             print(f"\nwrote {len(written)} files to {args.out}/")
     return 0
