@@ -1,0 +1,187 @@
+"""The controller registry: names, module:Class of a user's controller, one-line refusals."""
+
+from __future__ import annotations
+
+import math
+import sys
+import textwrap
+
+import pytest
+
+from concic.errors import InputError
+from concic.paths import make_path
+from concic.plants import make_plant
+from concic.scenario import ControllerSpec, check_controller
+from concic.vehicles import PRESETS
+from controllers import REGISTRY, controller_class, resolve_controller
+
+MINE = ("proportional", "nonlinear", "pure_pursuit", "stanley", "diffdrive", "speed_regulated")
+
+USER_MODULE = '''
+from dataclasses import dataclass
+from concic.types import SteerCommand
+
+@dataclass(frozen=True)
+class Gains:
+    k: float = 0.5
+
+class HoldLine:
+    """A user's controller that steers proportionally to the offset only."""
+    Params = Gains
+
+    def __init__(self, params=None):
+        self.params = params or Gains()
+
+    def reset(self, vehicle, path):
+        self.limit = vehicle.max_steer_rad
+
+    def __call__(self, obs):
+        d = -self.params.k * obs.errors.offset_m - obs.errors.heading_error_rad
+        return SteerCommand(max(-self.limit, min(self.limit, d)), 0.0, obs.speed_ref_mps)
+
+class NoParams:
+    def reset(self, vehicle, path):
+        pass
+
+    def __call__(self, obs):
+        return SteerCommand(0.0, 0.0, obs.speed_ref_mps)
+
+class NotAController:
+    pass
+
+class Broken:
+    def __init__(self):
+        raise RuntimeError("hardware not found")
+'''
+
+
+@pytest.fixture
+def user_module(tmp_path, monkeypatch):
+    name = "concic_user_ctrl_test"
+    (tmp_path / f"{name}.py").write_text(textwrap.dedent(USER_MODULE))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    yield name
+    sys.modules.pop(name, None)
+
+
+def _one_line(err: InputError) -> None:
+    assert "\n" not in str(err)
+
+
+@pytest.mark.parametrize("name", MINE)
+def test_registry_names_resolve_to_controllers_with_default_parameters(name):
+    ctrl = resolve_controller(name, {})
+    assert callable(ctrl) and callable(ctrl.reset)
+    assert type(ctrl) is controller_class(name)
+    assert REGISTRY[name].endswith(":" + type(ctrl).__name__)
+
+
+def test_parameters_reach_the_dataclass():
+    ctrl = resolve_controller("nonlinear", {"g": 2.0, "k_2": 0.5})
+    assert (ctrl.params.g, ctrl.params.k_1, ctrl.params.k_2) == (2.0, 1.0, 0.5)
+    with pytest.raises(AttributeError):  # frozen
+        ctrl.params.g = 1.0
+
+
+def test_unknown_name_lists_what_is_allowed():
+    with pytest.raises(InputError) as info:
+        resolve_controller("fuzzy_logic", {})
+    err = info.value
+    _one_line(err)
+    assert err.field == "name" and "fuzzy_logic" in err.source
+    for name in MINE:
+        assert name in err.message
+    assert "module:Class" in err.message
+
+
+@pytest.mark.parametrize(
+    "name, params, field, words",
+    [
+        ("nonlinear", {"g": -0.1}, "params.g", ">= 0"),
+        ("nonlinear", {"g": math.nan}, "params.g", "finite"),
+        ("nonlinear", {"g": "big"}, "params.g", "finite number"),
+        ("nonlinear", {"gain": 1.0}, "params.gain", "allowed: g, k_1, k_2"),
+        ("stanley", {"k_per_s": 0.0}, "params.k_per_s", "> 0"),
+        ("diffdrive", {"feedforward": 1}, "params.feedforward", "true or false"),
+        ("pure_pursuit", {"min_lookahead_m": 0.0}, "params.min_lookahead_m", "> 0"),
+    ],
+)
+def test_bad_parameters_are_refused_in_one_line(name, params, field, words):
+    with pytest.raises(InputError) as info:
+        resolve_controller(name, params)
+    _one_line(info.value)
+    assert info.value.field == field and words in info.value.message
+
+
+def test_a_scenario_names_the_controller_field():
+    with pytest.raises(InputError) as info:
+        check_controller(ControllerSpec(name="nonlinear", params={"g": -1.0}), "my.toml")
+    assert str(info.value).startswith("my.toml: controller.params.g:")
+    _one_line(info.value)
+
+
+def test_user_module_class_runs_closed_loop(user_module):
+    from concic.closed_loop import simulate
+
+    ctrl = resolve_controller(f"{user_module}:HoldLine", {"k": 1.5})
+    assert ctrl.params.k == 1.5
+    vehicle = PRESETS["concic3"]
+    path = make_path({"shape": "line", "length_m": 20.0}, "test")
+    trace = simulate(
+        make_plant("kinematic", vehicle, 0.01), ctrl, path, vehicle,
+        duration_s=8.0, control_dt_s=0.02, speed_mps=1.0, initial_offset_m=0.2,
+    )  # fmt: skip
+    assert abs(trace.offset_m[-1]) < 0.01  # the user's law works through the registry
+    assert type(resolve_controller(f"{user_module}:NoParams", {})).__name__ == "NoParams"
+
+
+@pytest.mark.parametrize(
+    "target, params, field, words",
+    [
+        (":HoldLine", {"gain": 1}, "params.gain", "allowed: k"),
+        (":NoParams", {"k": 1}, "params.k", "takes no parameters"),
+        (":NotAController", {}, "name", "no reset"),
+        (":Missing", {}, "name", "has no class 'Missing'"),
+        (":Broken", {}, "name", "hardware not found"),
+    ],
+)
+def test_user_classes_are_refused_in_one_line(user_module, target, params, field, words):
+    with pytest.raises(InputError) as info:
+        resolve_controller(user_module + target, params)
+    _one_line(info.value)
+    assert info.value.field == field and words in info.value.message
+
+
+@pytest.mark.parametrize(
+    "name, words",
+    [
+        ("no_such_module_xyz:Ctrl", "cannot import module 'no_such_module_xyz'"),
+        ("controllers.base:", "module:Class"),
+        ("a:b:c", "module:Class"),
+        ("", "non-empty"),
+    ],
+)
+def test_bad_module_class_names(name, words):
+    with pytest.raises(InputError) as info:
+        resolve_controller(name, {})
+    _one_line(info.value)
+    assert info.value.field == "name" and words in info.value.message
+
+
+def test_a_missing_reserved_module_does_not_break_the_others(monkeypatch):
+    # reserved names are imported only when asked for
+    monkeypatch.setitem(REGISTRY, "ghost", "controllers.ghost_module_xyz:Ghost")
+    with pytest.raises(InputError) as info:
+        resolve_controller("ghost", {})
+    assert "cannot import" in info.value.message
+    assert type(resolve_controller("stanley", {})).__name__ == "StanleyController"
+
+
+def test_layout_mismatch_is_refused_at_reset():
+    ctrl = resolve_controller("nonlinear", {})
+    with pytest.raises(InputError) as info:
+        ctrl.reset(PRESETS["diffdrive"], make_path({"shape": "line", "length_m": 5.0}, "t"))
+    assert info.value.field == "vehicle" and "diffdrive" in info.value.message
+    dd = resolve_controller("diffdrive", {})
+    with pytest.raises(InputError):
+        dd.reset(PRESETS["concic3"], make_path({"shape": "line", "length_m": 5.0}, "t"))
