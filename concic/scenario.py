@@ -64,7 +64,8 @@ def _spec(
     if default is _REQUIRED:
         return field(metadata=meta)
     if isinstance(default, list | dict):
-        return field(default_factory=lambda: copy.deepcopy(default), metadata=meta)
+        # a default table is as read-only as one read from the file
+        return field(default_factory=lambda: _freeze(copy.deepcopy(default)), metadata=meta)
     return field(default=default, metadata=meta)
 
 
@@ -495,7 +496,9 @@ def _check_controller_fits(source: str, spec: ControllerSpec, vehicle: Vehicle, 
     try:
         resolve_controller(spec.name, dict(spec.params)).reset(vehicle, path)
     except InputError as err:
-        raise InputError(source, "controller.name", f"{err.field}: {err.message}") from None
+        raise InputError(
+            source, "controller.name", f"{spec.name!r} cannot drive this vehicle: {err.message}"
+        ) from None
 
 
 def _check_path(source: str, path_spec: Mapping[str, Any], vehicle: Vehicle) -> Any:
