@@ -52,45 +52,47 @@ class SpeedReference:
     """The speed the vehicle is asked to hold: constant, a profile, or curvature-limited.
 
     Curvature regulation (the chapter 9 speed regulator, lost text; derived
-    here): v_target = min(v_max, sqrt(a_lat,max / |kappa|max)) with |kappa|max
-    taken over the previewed stretch [s, s + preview], clamped to v_min and
-    rate-limited by the acceleration and deceleration bounds.
+    in ``controllers.speed``, the one implementation shared with the
+    ``speed_regulated`` controller): v_target = min(v_max, sqrt(a_lat,max /
+    |kappa|max)) with |kappa|max taken over the previewed stretch [s, s +
+    preview], clamped to v_min and rate-limited by the acceleration and
+    deceleration bounds.
     """
 
     def __init__(self, spec: SpeedSpec, path: Any, control_dt_s: float) -> None:
+        from controllers.speed import RateLimiter
+
         self.spec = spec
         self.path = path
         self.dt = control_dt_s
-        self._v: float | None = None
+        self._limiter = RateLimiter(spec.max_accel_mps2, spec.max_decel_mps2)
         if spec.mode == "profile":
             pts = np.asarray(spec.points, dtype=float)
             self._x, self._vals = pts[:, 0], pts[:, 1]
 
     def target(self, t_s: float, s_m: float) -> float:
+        from controllers.speed import curvature_speed_limit
+
         spec = self.spec
         if spec.mode == "constant":
             return spec.speed_mps
         if spec.mode == "profile":
             x = t_s if spec.along == "time" else s_m
             return float(np.interp(x, self._x, self._vals))
-        ahead = np.linspace(0.0, spec.preview_m, 9)
-        kappa = max(abs(self.path.curvature(s_m + d)) for d in ahead)
-        v = spec.max_speed_mps
-        if kappa > 1e-9:
-            v = min(v, math.sqrt(spec.max_lateral_accel_mps2 / kappa))
-        return max(spec.min_speed_mps, v)
+        return curvature_speed_limit(
+            self.path,
+            s_m,
+            preview_m=spec.preview_m,
+            max_speed_mps=spec.max_speed_mps,
+            max_lateral_accel_mps2=spec.max_lateral_accel_mps2,
+            min_speed_mps=spec.min_speed_mps,
+        )
 
     def __call__(self, t_s: float, s_m: float) -> float:
         target = self.target(t_s, s_m)
         if self.spec.mode != "curvature":
             return target
-        if self._v is None:
-            self._v = target
-        dv = target - self._v
-        dv = min(dv, self.spec.max_accel_mps2 * self.dt)
-        dv = max(dv, -self.spec.max_decel_mps2 * self.dt)
-        self._v += dv
-        return self._v
+        return self._limiter(target, self.dt)
 
 
 # --- sensors and disturbances ------------------------------------------------------------
