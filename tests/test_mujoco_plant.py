@@ -1,0 +1,269 @@
+"""The MuJoCo plant against conservation laws, closed forms and the linear models.
+
+Reference numbers come from the equations (equations.md), evaluated here
+independently of the plant: the 2-DOF state space with python-control's DC
+gain for the steady turn, the 3-DOF roll equation in steady state, the
+first-order steering lag, the kinematic differential drive.
+"""
+
+from __future__ import annotations
+
+import math
+
+import control
+import numpy as np
+import pytest
+
+from concic import GRAVITY_MPS2
+from concic.errors import InputError, SimulationError
+from concic.plants import make_plant
+from concic.types import Plant, Pose2D, SteerCommand, WheelSpeedCommand, state_to_row
+from concic.vehicles import PRESETS, Vehicle
+
+STEER_RAD = math.radians(2.0)
+# Steady-state tolerance against the linear 2-DOF model: the MuJoCo vehicle
+# carries what that model drops: the casters (their rolling resistance, and
+# the side force of a caster whose swivel lags the local velocity), the
+# tractive and rolling-resistance forces of a steered unit projected by
+# sin(delta) (about 0.035 of a net force near 1 N at 2 degrees), the wheels'
+# longitudinal slip, and the O(delta^2) terms of the trigonometry. Each is
+# well below 0.5 % of the lateral force at 2 degrees and 1-2 m/s; 1 % is
+# twice the largest of them.
+STEADY_REL_TOL = 0.01
+
+
+@pytest.fixture(scope="module")
+def plants():
+    return {
+        name: make_plant("mujoco", PRESETS[name], 0.001)
+        for name in ("concic3", "tricycle", "diffdrive")
+    }
+
+
+def linear2_dc_gain(v: Vehicle, speed_mps: float) -> np.ndarray:
+    """2-DOF model (equations.md) DC gain: in [delta_f, delta_r, F_w], out [V_w, Omega]."""
+    m, i_z = v.mass_kg, v.yaw_inertia_kgm2
+    a, b = v.cg_to_front_m, v.cg_to_rear_m
+    c_f, c_r = v.cornering_stiffness_front_n_per_rad, v.cornering_stiffness_rear_n_per_rad
+    s = speed_mps
+    a_mat = [
+        [-(c_f + c_r) / (m * s), (b * c_r - a * c_f) / (m * s) - s],
+        [(b * c_r - a * c_f) / (i_z * s), -(a * a * c_f + b * b * c_r) / (i_z * s)],
+    ]
+    b_mat = [[c_f / m, c_r / m, 1.0 / m], [a * c_f / i_z, -b * c_r / i_z, 0.0]]
+    return control.dcgain(control.ss(a_mat, b_mat, np.eye(2), np.zeros((2, 3))))
+
+
+def test_is_a_plant_with_the_shared_signal_layout(plants):
+    p = plants["concic3"]
+    assert isinstance(p, Plant)
+    assert p.physics_dt_s == 0.001
+    assert p.wheel_names == tuple(w.name for w in PRESETS["concic3"].wheels())
+    p.reset(Pose2D(1.0, -2.0, 0.5), 1.0)
+    out = np.zeros((50, len(p.signal_names)))
+    state = p.step(SteerCommand(0.05, -0.05, speed_mps=1.0), 50, out)
+    np.testing.assert_allclose(out[-1], state_to_row(state), rtol=0, atol=1e-12)
+    assert state.time_s == pytest.approx(0.05)
+    assert np.all(np.isfinite(out))
+
+
+def test_reset_puts_the_vehicle_at_the_pose_and_speed(plants):
+    p = plants["concic3"]
+    s = p.reset(Pose2D(3.0, 4.0, -2.0), 1.5)
+    assert (s.x_m, s.y_m, s.yaw_rad) == pytest.approx((3.0, 4.0, -2.0), abs=1e-12)
+    assert s.forward_speed_mps == pytest.approx(1.5, abs=1e-12)
+    assert s.lateral_speed_mps == pytest.approx(0.0, abs=1e-12)
+    s = p.step(SteerCommand(speed_mps=1.5), 1000)
+    # straight ahead along the heading -2 rad
+    assert s.x_m - 3.0 == pytest.approx(1.5 * math.cos(-2.0), rel=2e-3)
+    assert s.y_m - 4.0 == pytest.approx(1.5 * math.sin(-2.0), rel=2e-3)
+
+
+@pytest.mark.parametrize("name", ["concic3", "tricycle", "diffdrive"])
+def test_static_loads_balance_the_weight(plants, name):
+    """Sum of normal loads = M g; their moments about the CG vanish (statics)."""
+    p, v = plants[name], PRESETS[name]
+    p.reset(Pose2D(), 0.0)
+    cmd = WheelSpeedCommand(0.0, 0.0) if name == "diffdrive" else SteerCommand(speed_mps=0.0)
+    s = p.step(cmd, 500)
+    loads = np.array(s.wheel_load_n)
+    assert loads.sum() == pytest.approx(v.weight_n, rel=1e-3)
+    assert np.all(loads > 0.0)
+    x = np.array([w.x_m - (v.caster_trail_m if w.caster else 0.0) for w in v.wheels()])
+    y = np.array([w.y_m for w in v.wheels()])
+    # contact points may sit a fraction of a millimetre off the nominal point
+    assert abs(loads @ x) < 1e-3 * v.weight_n
+    assert abs(loads @ y) < 1e-3 * v.weight_n
+
+
+CASES = [
+    ("concic3", 1.0, (1.0, 0.0)),
+    ("concic3", 2.0, (1.0, 0.0)),
+    ("concic3", 1.0, (1.0, -1.0)),
+    ("concic3", 2.0, (1.0, -1.0)),
+    ("tricycle", 1.0, (1.0, 0.0)),
+    ("tricycle", 2.0, (1.0, 0.0)),
+]
+
+
+@pytest.mark.parametrize(("name", "speed", "steer"), CASES)
+def test_steady_turn_yaw_rate_matches_linear_2dof_gain(plants, name, speed, steer):
+    p, v = plants[name], PRESETS[name]
+    d_f, d_r = STEER_RAD * steer[0], STEER_RAD * steer[1]
+    p.reset(Pose2D(), speed)
+    s = p.step(SteerCommand(d_f, d_r, speed_mps=speed), 4000)
+    v_w, omega = linear2_dc_gain(v, speed) @ [d_f, d_r, 0.0]
+    assert s.yaw_rate_radps == pytest.approx(omega, rel=STEADY_REL_TOL)
+    if abs(v_w) > 0.1 * abs(omega) * v.wheelbase_m:  # counter-phase: V_w is nearly zero
+        assert s.lateral_speed_mps == pytest.approx(v_w, rel=STEADY_REL_TOL)
+    assert s.forward_speed_mps == pytest.approx(speed, rel=1e-3)
+
+
+def test_in_phase_steering_translates_without_yaw(plants):
+    """delta_f = delta_r: a crab motion, V_w = V tan(delta) to first order, nearly no yaw."""
+    p, v = plants["concic3"], PRESETS["concic3"]
+    p.reset(Pose2D(), 1.0)
+    s = p.step(SteerCommand(STEER_RAD, STEER_RAD, speed_mps=1.0), 4000)
+    v_w, omega = linear2_dc_gain(v, 1.0) @ [STEER_RAD, STEER_RAD, 0.0]
+    assert s.lateral_speed_mps == pytest.approx(v_w, rel=STEADY_REL_TOL)
+    kinematic_yaw = 1.0 * STEER_RAD / v.wheelbase_m
+    assert abs(s.yaw_rate_radps - omega) < 0.01 * kinematic_yaw
+
+
+def test_roll_in_a_left_turn_leans_out_by_the_3dof_steady_roll(plants):
+    """3-DOF roll equation at steady state: (M_s g h - K_phi) phi = M_s h V Omega; phi < 0 left."""
+    p, v = plants["concic3"], PRESETS["concic3"]
+    p.reset(Pose2D(), 2.0)
+    s = p.step(SteerCommand(3 * STEER_RAD, -3 * STEER_RAD, speed_mps=2.0), 4000)
+    assert s.yaw_rate_radps > 0.0  # a left turn
+    ms_h = v.sprung_mass_kg * v.roll_arm_m
+    expected = -ms_h * 2.0 * s.yaw_rate_radps / (v.roll_stiffness_nm_per_rad - ms_h * GRAVITY_MPS2)
+    assert s.roll_rad < 0.0
+    assert s.roll_rad == pytest.approx(expected, rel=0.02)
+    # the IMU's lateral acceleration is the centripetal V Omega
+    assert s.lateral_accel_mps2 == pytest.approx(2.0 * s.yaw_rate_radps, rel=0.02)
+
+
+def test_reported_slip_angles_follow_equations_md(plants):
+    """beta_i = delta_i - atan2(V_w + x_i Omega, V_u - y_i Omega) for the steered units."""
+    p, v = plants["concic3"], PRESETS["concic3"]
+    p.reset(Pose2D(), 1.5)
+    s = p.step(SteerCommand(3 * STEER_RAD, -STEER_RAD, speed_mps=1.5), 3000)
+    om, vu, vw = s.yaw_rate_radps, s.forward_speed_mps, s.lateral_speed_mps
+    beta_f = s.front_steer_rad - math.atan2(vw + v.cg_to_front_m * om, vu)
+    beta_r = s.rear_steer_rad - math.atan2(vw - v.cg_to_rear_m * om, vu)
+    assert s.slip_angle_rad[0] == pytest.approx(beta_f, rel=0.01)
+    assert s.slip_angle_rad[1] == pytest.approx(beta_r, rel=0.01)
+    c = v.cornering_stiffness_front_n_per_rad
+    assert s.lateral_force_n[0] == pytest.approx(c * s.slip_angle_rad[0], rel=1e-9)
+
+
+def test_lateral_disturbance_gives_the_2dof_side_slip(plants):
+    p, v = plants["concic3"], PRESETS["concic3"]
+    p.reset(Pose2D(), 1.0)
+    p.set_disturbance(20.0, 0.0)
+    s = p.step(SteerCommand(speed_mps=1.0), 4000)
+    p.set_disturbance(0.0, 0.0)
+    v_w, _ = linear2_dc_gain(v, 1.0) @ [0.0, 0.0, 20.0]
+    assert s.lateral_speed_mps == pytest.approx(v_w, rel=STEADY_REL_TOL)
+
+
+def test_speed_loop_reaches_and_holds_the_commanded_speed(plants):
+    p = plants["concic3"]
+    p.reset(Pose2D(), 1.0)
+    out = np.zeros((6000, len(p.signal_names)))
+    p.step(SteerCommand(0.1, -0.1, speed_mps=1.5), 6000, out)
+    v_u = out[:, p.signal_names.index("forward_speed_mps")]
+    # double pole at 4 rad/s: settled to 1e-3 after about 3 s
+    assert np.all(np.abs(v_u[3000:] - 1.5) < 1.5e-3)
+    out2 = np.zeros((3000, len(p.signal_names)))
+    p.step(SteerCommand(speed_mps=0.0), 3000, out2)
+    assert abs(out2[-1, p.signal_names.index("forward_speed_mps")]) < 5e-3
+
+
+def test_drive_torque_command_accelerates_per_newton(plants):
+    """T per wheel on the two drive units: M V' = 2 T / r - f_r M g (4.11, 4.14), J small."""
+    p, v = plants["concic3"], PRESETS["concic3"]
+    p.reset(Pose2D(), 1.0)
+    torque = 3.0
+    s0 = p.step(SteerCommand(drive_torque_nm=(torque, torque)), 200)
+    s1 = p.step(SteerCommand(drive_torque_nm=(torque, torque)), 1000)
+    accel = (s1.forward_speed_mps - s0.forward_speed_mps) / 1.0
+    # wheel spin inertia adds 2 J / r^2 to the translating mass
+    m_eff = v.mass_kg + 2 * v.wheel_inertia_kgm2 / v.wheel_radius_m**2
+    m_eff += 2 * 0.5 * 0.02 * v.unsprung_mass_kg  # caster wheels' spin (disc, 2 % each)
+    expected = (2 * torque / v.wheel_radius_m - v.rolling_resistance * v.weight_n) / m_eff
+    assert accel == pytest.approx(expected, rel=0.02)
+
+
+def test_steering_follows_first_order_lag_and_limit(plants):
+    p, v = plants["concic3"], PRESETS["concic3"]
+    tau = v.steer_lag_s
+    p.reset(Pose2D(), 1.0)
+    out = np.zeros((500, len(p.signal_names)))
+    p.step(SteerCommand(0.2, -0.1, speed_mps=1.0), 500, out)
+    t = 0.001 * np.arange(1, 501)
+    i_f = p.signal_names.index("front_steer_rad")
+    i_r = p.signal_names.index("rear_steer_rad")
+    # the servo behind the lag filter adds a few ms: bracket by lag(t - 10 ms) and lag(t)
+    for col, cmd in ((i_f, 0.2), (i_r, -0.1)):
+        upper = np.abs(cmd) * (1 - np.exp(-t / tau))
+        lower = np.abs(cmd) * (1 - np.exp(-np.maximum(t - 0.01, 0) / tau))
+        got = np.abs(out[:, col])
+        assert np.all(got[20:] <= upper[20:] + 1e-3 * abs(cmd))
+        assert np.all(got[20:] >= lower[20:] - 1e-3 * abs(cmd))
+    s = p.step(SteerCommand(2.0, -2.0, speed_mps=1.0), 1000)
+    assert s.front_steer_rad == pytest.approx(v.max_steer_rad, rel=5e-3)
+    assert s.rear_steer_rad == pytest.approx(-v.max_steer_rad, rel=5e-3)
+
+
+def test_diffdrive_turns_at_the_kinematic_rate(plants):
+    """Thesis 7.4: V = r (w_R + w_L) / 2, Omega = r (w_R - w_L) / (2 d)."""
+    p, v = plants["diffdrive"], PRESETS["diffdrive"]
+    r, d = v.wheel_radius_m, v.half_track_m
+    p.reset(Pose2D(), 1.0)
+    w_l, w_r = 12.0, 14.5
+    s = p.step(WheelSpeedCommand(w_l, w_r), 3000)
+    assert s.wheel_speed_radps[:2] == pytest.approx((w_l, w_r), rel=1e-3)
+    # longitudinal slip s = T/(r k) and the casters' drag make the ground speed a little lower
+    assert s.forward_speed_mps == pytest.approx(r * (w_l + w_r) / 2, rel=0.01)
+    assert s.yaw_rate_radps == pytest.approx(r * (w_r - w_l) / (2 * d), rel=0.02)
+    with pytest.raises(InputError, match="WheelSpeedCommand"):
+        p.step(SteerCommand(speed_mps=1.0))
+
+
+@pytest.mark.parametrize("name", ["concic3", "tricycle", "diffdrive"])
+def test_random_commands_for_two_seconds_raise_no_warning(plants, name):
+    p, v = plants[name], PRESETS[name]
+    rng = np.random.default_rng(20261214)
+    p.reset(Pose2D(), 1.0)
+    for _ in range(20):
+        if name == "diffdrive":
+            w = rng.uniform(-1.0, 2.0, 2) / v.wheel_radius_m
+            cmd = WheelSpeedCommand(float(w[0]), float(w[1]))
+        else:
+            d = rng.uniform(-v.max_steer_rad, v.max_steer_rad, 2)
+            cmd = SteerCommand(float(d[0]), float(d[1]), speed_mps=float(rng.uniform(0, 2.0)))
+        s = p.step(cmd, 100)  # raises SimulationError on any MuJoCo warning
+    assert s.time_s == pytest.approx(2.0)
+    assert np.all(np.isfinite(state_to_row(s)))
+
+
+def test_divergence_raises_simulation_error_with_time(plants):
+    p = plants["concic3"]
+    p.reset(Pose2D(), 1.0)
+    p.step(SteerCommand(speed_mps=1.0), 250)
+    p.set_disturbance(1e30, 0.0)
+    try:
+        with pytest.raises(SimulationError, match="mjWARN_BADQACC") as err:
+            p.step(SteerCommand(speed_mps=1.0), 100)
+    finally:
+        p.set_disturbance(0.0, 0.0)
+    assert err.value.time_s == pytest.approx(0.251, abs=1e-9)
+
+
+def test_torque_command_needs_one_torque_per_driven_wheel(plants):
+    p = plants["concic3"]
+    p.reset(Pose2D(), 0.0)
+    with pytest.raises(InputError, match="drive_torque_nm"):
+        p.step(SteerCommand(drive_torque_nm=(1.0,)))
