@@ -515,7 +515,12 @@ class ClosedLoopStudy:
         sc = self.scenario
 
         def run_dict(run: ClosedLoopRun) -> dict[str, Any]:
-            out = {"factor": run.factor, "status": run.status, "reason": run.reason}
+            out = {
+                "factor": run.factor,
+                "status": run.status,
+                "reason": run.reason,
+                "end_time_s": run.end_time_s,
+            }
             for k, metric in enumerate(CLOSED_LOOP_METRICS):
                 out[metric] = None if math.isnan(run.metrics[k]) else run.metrics[k]
             return out

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 
@@ -262,3 +263,186 @@ def test_first_order_change_tracks_a_real_small_perturbation():
         keep = size > 1e-9
         assert np.all(err[keep] <= 0.05 * size[keep]), pname
         assert math.isfinite(err.sum())
+
+
+# --- beyond the thesis: closed-loop tracking sensitivity ----------------------------------
+
+K_OFFSET, K_HEADING = 0.6, 0.6  # the proportional controller's gains, set in the scenario
+
+
+def write_scenario(tmp_path, plant, path_toml, duration_s=4.0, offset_m=0.1, extra=""):
+    f = tmp_path / f"{plant}.toml"
+    f.write_text(
+        f"""name = "sens_{plant}"
+plant = "{plant}"
+seed = 3
+[vehicle]
+preset = "concic3"
+[path]
+{path_toml}
+[speed]
+speed_mps = 1.0
+[initial]
+offset_m = {offset_m}
+[controller]
+name = "proportional"
+[controller.params]
+k_offset_rad_per_m = {K_OFFSET}
+k_heading = {K_HEADING}
+[simulation]
+duration_s = {duration_s}
+physics_dt_s = 0.005
+control_dt_s = 0.02
+{extra}
+"""
+    )
+    return f
+
+
+LANE_CHANGE = 'shape = "lane_change"\nwidth_m = 0.4\nchange_length_m = 2.5\nlead_in_m = 0.5\n'
+STRAIGHT = 'shape = "line"\nlength_m = 20.0\n'
+
+
+def test_closed_loop_parameters_the_plant_model_lacks_change_nothing(tmp_path):
+    """nonlinear2 has no roll degree of freedom: the roll parameters cannot move its
+    tracking; mass, yaw inertia, tyres, geometry and the steering lag do."""
+    from concic.sensitivity import run_closed_loop_study
+
+    sc = write_scenario(tmp_path, "nonlinear2", LANE_CHANGE, duration_s=3.0)
+    study = run_closed_loop_study(sc, perturb=0.2)
+    assert study.nominal.completed
+    for metric in ("rms_offset_m", "max_abs_offset_m"):
+        rel = study.relative_change(metric)
+        j = {p: i for i, p in enumerate(study.parameters)}
+        for p in ROLL_PARAMETERS:
+            assert np.all(rel[j[p]] == 0.0), (p, metric, rel[j[p]])
+        for p in ("M", "I_z", "C_f", "a", "b", "tau"):
+            assert np.all(np.abs(rel[j[p]]) > 1e-4), (p, metric, rel[j[p]])
+        assert set(study.ranking()[metric][-len(ROLL_PARAMETERS) :]) == set(ROLL_PARAMETERS)
+
+
+def test_kinematic_plant_tracking_knows_only_geometry_and_lag(tmp_path):
+    """A no-slip plant has no inertia or tyre in its motion (the speed loop's force scales
+    with M and cancels): only a, b and tau reach the offset."""
+    from concic.sensitivity import run_closed_loop_study
+
+    sc = write_scenario(tmp_path, "kinematic", LANE_CHANGE, duration_s=3.0)
+    study = run_closed_loop_study(sc, perturb=0.2)
+    rel = study.relative_change("rms_offset_m")
+    j = {p: i for i, p in enumerate(study.parameters)}
+    for p in ("M", "I_z", "C_f", "C_r", *ROLL_PARAMETERS):
+        assert np.all(np.abs(rel[j[p]]) < 1e-9), (p, rel[j[p]])
+    for p in ("a", "b", "tau"):
+        assert np.all(np.abs(rel[j[p]]) > 1e-3), (p, rel[j[p]])
+    assert set(study.ranking()["rms_offset_m"][:3]) == {"a", "b", "tau"}
+
+
+def linear_kinematic_offsets(v, speed, dt, n_sub, n_ctrl, e0):
+    """Offset at physics rate of the linearised no-slip loop, computed independently:
+    e_d' = V e_th + V (b/L) delta, e_th' = (V/L) delta, delta' = (delta_cmd - delta)/tau,
+    delta_cmd = -(k_d e_d + k_th e_th) sampled every n_sub steps and held (front steer,
+    CG reference point: V_w = V b tan(delta)/L, Omega = V tan(delta)/L)."""
+    L, b, tau = v.wheelbase_m, v.cg_to_rear_m, v.steer_lag_s
+    a_c = np.array([[0, speed, speed * b / L], [0, 0, speed / L], [0, 0, -1 / tau]])
+    b_c = np.array([0.0, 0.0, 1 / tau])
+    big = np.zeros((4, 4))
+    big[:3, :3], big[:3, 3] = a_c, b_c
+    phi = scipy.linalg.expm(big * dt)
+    s = np.array([e0, 0.0, 0.0])
+    out = [s[0]]
+    for _ in range(n_ctrl):
+        cmd = -(K_OFFSET * s[0] + K_HEADING * s[1])
+        for _ in range(n_sub):
+            s = phi[:3, :3] @ s + phi[:3, 3] * cmd
+            out.append(s[0])
+    return np.array(out)
+
+
+def test_closed_loop_changes_match_the_linearised_kinematic_loop(tmp_path):
+    """The +/-20 % changes of the RMS offset for a, b and the lag agree with the same changes
+    of an independent linear discrete-time model of the loop (small offset: tan, sin linear)."""
+    from concic.sensitivity import run_closed_loop_study
+
+    e0, duration = 0.02, 6.0
+    sc = write_scenario(tmp_path, "kinematic", STRAIGHT, duration_s=duration, offset_m=e0)
+    study = run_closed_loop_study(sc, perturb=0.2, parameters=("a", "b", "tau"))
+    v = study.scenario.vehicle
+    n_ctrl, n_sub = round(duration / 0.02), 4
+
+    def metrics(vehicle):
+        e = linear_kinematic_offsets(vehicle, 1.0, 0.005, n_sub, n_ctrl, e0)
+        return np.array([np.sqrt(np.mean(e**2)), np.abs(e).max()])
+
+    nominal = metrics(v)
+    got_nominal = np.array(study.nominal.metrics)
+    assert got_nominal == pytest.approx(nominal, rel=1e-4)
+    for j, p in enumerate(study.parameters):
+        field = {"a": "cg_to_front_m", "b": "cg_to_rear_m", "tau": "steer_lag_s"}[p]
+        for s, factor in enumerate((1.2, 0.8)):
+            want = metrics(v.replace(**{field: getattr(v, field) * factor})) / nominal - 1
+            got = study.relative_change("rms_offset_m")[j, s]
+            assert got == pytest.approx(want[0], abs=0.01 * abs(want[0]) + 2e-5), (p, factor)
+    # the run starts at its largest offset and the loop is well damped: max |e| = e(0)
+    assert study.nominal.metrics[1] == pytest.approx(e0, rel=1e-9)
+
+
+def test_cli_scenario_json_and_files(tmp_path, capsys):
+    sc = write_scenario(tmp_path, "kinematic", LANE_CHANGE, duration_s=2.0)
+    out = tmp_path / "out"
+    argv = ["sensitivity", "--scenario", str(sc), "--perturb", "0.1", "--out", str(out)]
+    assert main([*argv, "--set", "simulation.duration_s=1.5", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["scenario"] == "sens_kinematic" and data["plant"] == "kinematic"
+    assert data["perturb"] == 0.1 and data["nominal"]["status"] == "completed"
+    assert data["parameters"]["tau"]["plus"]["factor"] == pytest.approx(1.1)
+    assert set(data["ranking"]) == {"rms_offset_m", "max_abs_offset_m"}
+    assert {p.rsplit("/", 1)[-1] for p in data["written"]} == {
+        "closed_loop_sensitivity.csv",
+        "closed_loop_sensitivity.png",
+    }
+    rows = list(csv.reader((out / "closed_loop_sensitivity.csv").open()))
+    assert len(rows) == 1 + 1 + 2 * len(data["parameters"])
+    # the --set override reached the runs: 1.5 s at 1 m/s from x = 0
+    assert data["nominal"]["end_time_s"] == pytest.approx(1.5)
+
+
+def test_cli_scenario_text_report(tmp_path, capsys):
+    sc = write_scenario(tmp_path, "kinematic", LANE_CHANGE, duration_s=1.0)
+    assert main(["sensitivity", "--scenario", str(sc)]) == 0
+    out = capsys.readouterr().out
+    assert "Ranking" in out and "rms_offset_m" in out and "tau" in out
+
+
+@pytest.mark.parametrize(
+    "extra_argv,needle",
+    [
+        (["--speed", "1"], "--speed"),
+        (["--horizon", "1"], "--horizon"),
+        (["--perturb", "1"], "--perturb"),
+        (["--perturb", "-0.1"], "--perturb"),
+        (["--set", "simulation.duration_s=-1"], "duration_s"),
+    ],
+)
+def test_cli_scenario_bad_input(tmp_path, capsys, extra_argv, needle):
+    sc = write_scenario(tmp_path, "kinematic", LANE_CHANGE, duration_s=1.0)
+    assert main(["sensitivity", "--scenario", str(sc), *extra_argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert needle in err and "\n" not in err and "Traceback" not in err
+
+
+def test_cli_scenario_missing_file_and_both_sources(tmp_path, capsys):
+    assert main(["sensitivity", "--scenario", str(tmp_path / "none.toml")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "no such scenario file" in err and "\n" not in err
+    with pytest.raises(SystemExit) as exc:  # argparse: the two sources exclude each other
+        main(["sensitivity", "--scenario", "x.toml", "--vehicle", "concic3"])
+    assert exc.value.code == 2
+
+
+def test_nominal_run_that_leaves_the_path_is_a_simulation_error(tmp_path, capsys):
+    sc = write_scenario(
+        tmp_path, "kinematic", LANE_CHANGE, duration_s=2.0, offset_m=0.3, extra="max_offset_m = 0.2"
+    )
+    assert main(["sensitivity", "--scenario", str(sc)]) == 3
+    err = capsys.readouterr().err.strip()
+    assert "nominal run" in err and "left_path" in err and "\n" not in err
