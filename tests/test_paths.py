@@ -11,7 +11,7 @@ from scipy.special import fresnel
 
 from concic.errors import InputError
 from concic.paths import PathTracker, make_path, read_waypoints, spline_path
-from concic.paths.shapes import circle, figure_eight
+from concic.paths.shapes import circle, figure_eight, spiral
 from concic.types import Pose2D
 
 SRC = "test.toml"
@@ -311,3 +311,19 @@ def test_bad_path_tables_are_refused(spec, field):
         make_path(spec, SRC)
     assert info.value.field == field and info.value.source == SRC
     assert "\n" not in str(info.value)
+
+
+def test_warm_started_projection_stays_between_near_spiral_branches():
+    # Archimedean spiral tightening 2/3 m per turn: 0.4 m off a branch is nearer the next one
+    path = spiral(3.0, 1.0, 3.0)
+    s_values = np.arange(0.4 * path.length_m, 0.6 * path.length_m, 0.02)
+    for off in (-0.4, 0.4):
+        tracker = PathTracker(path, s_start_m=float(s_values[0]))
+        cold_jumps = 0
+        for s in s_values:
+            pose = path.offset_pose(float(s), off, 0.0)
+            err = tracker.errors(pose)
+            assert err.s_m == pytest.approx(float(s), abs=1e-6)
+            assert err.offset_m == pytest.approx(off, abs=1e-6)
+            cold_jumps += abs(path.project(pose.x_m, pose.y_m) - s) > 1.0
+        assert cold_jumps > 0  # a cold projection does land on the neighbouring branch
