@@ -1,0 +1,99 @@
+"""Step rate of the MuJoCo testbed with tyre forces against the same model stepped bare.
+
+Variants, measured interleaved in one run (the machine is noisy, so rounds
+alternate and the median of each is reported):
+
+* ``bare``: the plant's own compiled model (frictionless wheel contacts) in a
+  fresh MjData, ``mujoco.mj_step(nstep=N)`` (a C loop), no tyre forces,
+  sliding at 1 m/s;
+* ``tyres``: ``MujocoPlant.step`` at 1 m/s in a gentle counter-phase turn:
+  the compiled mj_step1 / speed loop / tyre kernel / mj_step2 loop;
+* ``tyres_logged``: the same, filling the per-step signal buffer ``out``;
+* ``loop_only``: the plant's compiled loop with the tyre kernel switched off,
+  to show what the loop itself costs.
+
+Goal (issue 3): ``tyres / bare >= 0.8``.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from collections.abc import Callable
+
+import mujoco
+import numpy as np
+
+from concic.sim.plant import MujocoPlant
+from concic.types import Pose2D, SteerCommand
+from concic.vehicles import PRESETS
+
+N_STEPS = 20_000
+ROUNDS = 7
+SPEED_MPS = 1.0
+
+
+def _bare(model: mujoco.MjModel) -> tuple[mujoco.MjData, Callable[[], None]]:
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
+    data.qvel[0] = SPEED_MPS
+
+    def run() -> None:
+        mujoco.mj_step(model, data, nstep=N_STEPS)
+
+    return data, run
+
+
+def _plant_runner(plant: MujocoPlant, logged: bool):
+    cmd = SteerCommand(0.05, -0.05, speed_mps=SPEED_MPS)
+    out = np.zeros((N_STEPS, len(plant.signal_names))) if logged else None
+
+    def run() -> None:
+        plant.step(cmd, N_STEPS, out)
+
+    return run
+
+
+def main() -> dict:
+    vehicle = PRESETS["concic3"]
+    plant = MujocoPlant(vehicle, 0.001)
+    bare_plant = MujocoPlant(vehicle, 0.001, tyre_forces=False)
+    _, bare = _bare(plant.model)
+    runners = {
+        "bare": bare,
+        "tyres": _plant_runner(plant, logged=False),
+        "tyres_logged": _plant_runner(plant, logged=True),
+        "loop_only": _plant_runner(bare_plant, logged=False),
+    }
+    for p in (plant, bare_plant):
+        p.reset(Pose2D(), SPEED_MPS)
+    for run in runners.values():  # warm-up: numba compilation, caches
+        run()
+    rates: dict[str, list[float]] = {k: [] for k in runners}
+    for _ in range(ROUNDS):
+        for p in (plant, bare_plant):  # keep every variant near the start, at 1 m/s
+            p.reset(Pose2D(), SPEED_MPS)
+        for name, run in runners.items():
+            t0 = time.perf_counter()
+            run()
+            rates[name].append(N_STEPS / (time.perf_counter() - t0))
+    med = {k: statistics.median(v) for k, v in rates.items()}
+    result = {
+        "vehicle": vehicle.name,
+        "physics_dt_s": plant.physics_dt_s,
+        "steps_per_round": N_STEPS,
+        "rounds": ROUNDS,
+        "steps_per_s": {k: round(v) for k, v in med.items()},
+        "ratio_tyres_over_bare": med["tyres"] / med["bare"],
+        "ratio_tyres_logged_over_bare": med["tyres_logged"] / med["bare"],
+        "goal_ratio": 0.8,
+    }
+    result["goal_met"] = result["ratio_tyres_over_bare"] >= 0.8
+    for k, v in med.items():
+        print(f"  {k:13s} {v / 1e3:7.1f} k steps/s  ({1e6 / v:5.1f} us/step)")
+    print(f"  ratio tyres/bare {result['ratio_tyres_over_bare']:.3f} (goal >= 0.8)")
+    return result
+
+
+if __name__ == "__main__":
+    main()
