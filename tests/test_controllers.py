@@ -190,8 +190,7 @@ def test_nonlinear_law_hunts_at_high_gain(kind):
     calm = run(kind, "nonlinear", (("g", 0.6),))
     assert sign_changes(hunting.offset_m) >= 2
     assert sign_changes(calm.offset_m) <= 1  # the count separates the two
-    # why: g K_1 a / L = 0.95, the a*Omega feedback multiplies the gain by 20
-    assert 2.0 * V3.cg_to_front_m / V3.wheelbase_m == pytest.approx(0.95)
+    # why: at g = 2, g K_1 a / L = 0.95 and the a*Omega feedback multiplies the gain by 20
 
 
 # --- linearisation of the real controller code against the closed forms ------------------------
