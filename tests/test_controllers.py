@@ -429,3 +429,30 @@ def test_speed_regulated_refuses_bad_inner_parameters():
     with pytest.raises(InputError) as info:
         resolve_controller("speed_regulated", {"steering": "no_such"})
     assert info.value.field == "params.steering"
+
+
+def test_the_sign_of_the_yaw_rate_term_is_the_one_that_reproduces_the_thesis():
+    # equations.md: with the opposite sign on a*Omega neither thesis result holds
+    from controllers.base import steer_command
+    from controllers.nonlinear import NonlinearController, NonlinearParams
+
+    class FlippedSign(NonlinearController):
+        def __call__(self, obs):
+            p, e, st = self.params, obs.errors, obs.state
+            v, th = st.forward_speed_mps, e.heading_error_rad
+            a = self.vehicle.cg_to_front_m
+            d0 = math.atan2(-a * st.yaw_rate_radps - v * math.sin(th), v * math.cos(th))
+            return steer_command(obs, self.vehicle, p.g * (p.k_1 * d0 - p.k_2 * e.offset_m))
+
+    def flipped(g):
+        return simulate(
+            make_plant("nonlinear3", V3, PHYSICS_DT["nonlinear3"]),
+            FlippedSign(NonlinearParams(g=g)), LINE, V3, duration_s=16.0,
+            control_dt_s=CONTROL_DT, speed_mps=SPEED, initial_offset_m=E0,
+            initial_heading_error_rad=TH0,
+        )  # fmt: skip
+
+    prop = run("nonlinear3", "proportional", ())
+    low = flipped(0.6)
+    assert iae(low) > iae(prop) and overshoot_m(low) > overshoot_m(prop)
+    assert sign_changes(flipped(2.0).offset_m) < 2
