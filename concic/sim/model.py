@@ -42,7 +42,9 @@ _CASTER_WHEEL_MASS_FRACTION = 0.02
 _CASTER_FORK_MASS_FRACTION = 0.01
 _TYRE_HALF_WIDTH_PER_RADIUS = 0.27
 _STEER_ARMATURE_FACTOR = 10.0  # reflected steering-motor inertia, in units of the unit's own
-_STEER_SERVO_RAD_PER_S = 400.0  # bandwidth of the position servo behind the tau filter
+# Bandwidth of the position servo behind the tau filter: its critically damped pair adds
+# 2/omega of delay (2 ms); omega * dt <= 1 keeps the explicit stiffness term stable.
+_STEER_SERVO_RAD_PER_S = 1000.0
 _SWIVEL_ARMATURE_KGM2 = 0.003  # caster swivel bearing + stem: keeps the swivel mode slow
 
 
@@ -195,7 +197,7 @@ def build_spec(vehicle: Vehicle, physics_dt_s: float = 0.001) -> tuple[mujoco.Mj
             joint.range = np.array([-1.05 * v.max_steer_rad, 1.05 * v.max_steer_rad])
             pieces = [(m_c, (w.x_m, w.y_m, centre_z + 0.8 * r), unit_i)]
             pieces.append((wd.wheel_mass_kg, (w.x_m, w.y_m, centre_z), j_side))
-            _set_steer_actuator(spec.actuator(p.steer_joint), v, steer_own + armature)
+            _set_steer_actuator(spec.actuator(p.steer_joint), v, steer_own + armature, physics_dt_s)
         else:
             wheel.pos = np.array([w.x_m, w.y_m, centre_z])
             pieces = [(wd.wheel_mass_kg, (w.x_m, w.y_m, centre_z), j_side)]
@@ -254,9 +256,9 @@ def build_spec(vehicle: Vehicle, physics_dt_s: float = 0.001) -> tuple[mujoco.Mj
     return spec, designs
 
 
-def _set_steer_actuator(act, v: Vehicle, inertia_kgm2: float) -> None:
+def _set_steer_actuator(act, v: Vehicle, inertia_kgm2: float, dt_s: float) -> None:
     """Position servo behind MuJoCo's exact first-order filter: delta follows tau (6.24)."""
-    omega = _STEER_SERVO_RAD_PER_S
+    omega = min(_STEER_SERVO_RAD_PER_S, 1.0 / dt_s)
     kp = inertia_kgm2 * omega**2
     kv = 2.0 * inertia_kgm2 * omega
     act.gainprm[0] = kp
