@@ -497,19 +497,31 @@ class ClosedLoopStudy:
         return (rel[:, 0] - rel[:, 1]) / (2.0 * self.perturb)
 
     def effect(self, metric: str) -> np.ndarray:
-        """max(|Delta+|, |Delta-|) / nominal; inf where a perturbed run did not complete."""
+        """max(|Delta+|, |Delta-|) / nominal per parameter.
+
+        A perturbed run that diverged or left the path counts as infinite (the loop is
+        fragile to it); a side whose perturbed vehicle was refused ("invalid") is left
+        out, and NaN remains where neither side could run.
+        """
         rel = np.abs(self.relative_change(metric))
-        failed = np.array(
-            [not (p.completed and m.completed) for p, m in zip(self.plus, self.minus, strict=True)]
-        )
-        return np.where(failed, np.inf, np.nanmax(np.nan_to_num(rel, nan=0.0), axis=1))
+        out = np.full(len(self.parameters), np.nan)
+        for j, runs in enumerate(zip(self.plus, self.minus, strict=True)):
+            sides = [
+                rel[j, s] if run.completed else math.inf
+                for s, run in enumerate(runs)
+                if run.status != "invalid"
+            ]
+            if sides:
+                out[j] = max(sides)
+        return out
 
     def ranking(self) -> dict[str, list[str]]:
-        """Parameters by decreasing effect on each metric; failed runs first."""
-        return {
-            metric: [self.parameters[j] for j in np.argsort(-self.effect(metric), kind="stable")]
-            for metric in CLOSED_LOOP_METRICS
-        }
+        """Parameters by decreasing effect on each metric: failed runs first, untested last."""
+        out = {}
+        for metric in CLOSED_LOOP_METRICS:
+            key = np.nan_to_num(self.effect(metric), nan=-1.0, posinf=np.inf)
+            out[metric] = [self.parameters[j] for j in np.argsort(-key, kind="stable")]
+        return out
 
     def to_dict(self) -> dict[str, Any]:
         sc = self.scenario
@@ -562,15 +574,18 @@ def _closed_loop_run(scenario: Any, parameter: str | None, factor: float) -> Clo
     from concic.runner import simulate
 
     vehicle = scenario.vehicle
-    if parameter is not None:
+    options = dict(scenario.plant_options)
+    if parameter is None:
+        plant = make_plant(scenario.plant, vehicle, scenario.simulation.physics_dt_s, **options)
+    else:
         field = CLOSED_LOOP_PARAMETERS[parameter]
+        # A perturbed vehicle the parameter checks or the plant builder refuse (M_s >= M, say)
+        # is reported for that parameter; the study goes on with the others.
         try:
             vehicle = vehicle.replace(**{field: getattr(vehicle, field) * factor})
+            plant = make_plant(scenario.plant, vehicle, scenario.simulation.physics_dt_s, **options)
         except InputError as err:
-            return ClosedLoopRun(parameter, factor, "invalid", err.message, (math.nan,) * 2)
-    plant = make_plant(
-        scenario.plant, vehicle, scenario.simulation.physics_dt_s, **dict(scenario.plant_options)
-    )
+            return ClosedLoopRun(parameter, factor, "invalid", str(err), (math.nan,) * 2)
     result = simulate(scenario, plant=plant)
     metrics = tuple(float(result.summary[m]) for m in CLOSED_LOOP_METRICS)
     return ClosedLoopRun(

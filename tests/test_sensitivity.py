@@ -446,3 +446,32 @@ def test_nominal_run_that_leaves_the_path_is_a_simulation_error(tmp_path, capsys
     assert main(["sensitivity", "--scenario", str(sc)]) == 3
     err = capsys.readouterr().err.strip()
     assert "nominal run" in err and "left_path" in err and "\n" not in err
+
+
+def test_closed_loop_runs_that_fail_or_are_refused(tmp_path):
+    """A perturbed run that leaves the path ranks first (infinitely fragile); a perturbed
+    vehicle that breaks the parameter rules (M below M_s) is reported, not run."""
+    from concic.sensitivity import run_closed_loop_study
+
+    # nominal max |offset| 0.113 m on this lane change; a x 1.25 takes it past 0.118 m
+    sc = write_scenario(
+        tmp_path,
+        "kinematic",
+        LANE_CHANGE,
+        duration_s=3.0,
+        offset_m=0.0,
+        extra="max_offset_m = 0.118",
+    )
+    study = run_closed_loop_study(sc, perturb=0.25, parameters=("M", "b", "a", "tau"))
+    plus = dict(zip(study.parameters, study.plus, strict=True))
+    minus = dict(zip(study.parameters, study.minus, strict=True))
+    assert study.nominal.completed and study.nominal.metrics[1] < 0.118
+    assert plus["a"].status == "left_path"
+    assert minus["M"].status == "invalid" and "sprung_mass_kg" in minus["M"].reason
+    effect = dict(zip(study.parameters, study.effect("max_abs_offset_m"), strict=True))
+    assert math.isinf(effect["a"]) and math.isfinite(effect["tau"])
+    assert effect["M"] == pytest.approx(0.0, abs=1e-9)  # kinematic: the + side alone, no change
+    assert study.ranking()["max_abs_offset_m"][0] == "a"
+    data = json.loads(json.dumps(study.to_dict(), allow_nan=False))
+    assert data["parameters"]["M"]["minus"]["status"] == "invalid"
+    assert data["parameters"]["a"]["max_abs_offset_m"]["relative_change_plus"] is None
