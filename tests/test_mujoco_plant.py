@@ -205,10 +205,10 @@ def test_steering_follows_first_order_lag_and_limit(plants):
     t = 0.001 * np.arange(1, 501)
     i_f = p.signal_names.index("front_steer_rad")
     i_r = p.signal_names.index("rear_steer_rad")
-    # the servo behind the lag filter adds a few ms: bracket by lag(t - 10 ms) and lag(t)
+    # the servo behind the lag filter adds 2/omega = 2 ms: bracket by lag(t - 4 ms) and lag(t)
     for col, cmd in ((i_f, 0.2), (i_r, -0.1)):
         upper = np.abs(cmd) * (1 - np.exp(-t / tau))
-        lower = np.abs(cmd) * (1 - np.exp(-np.maximum(t - 0.01, 0) / tau))
+        lower = np.abs(cmd) * (1 - np.exp(-np.maximum(t - 0.004, 0) / tau))
         got = np.abs(out[:, col])
         assert np.all(got[20:] <= upper[20:] + 1e-3 * abs(cmd))
         assert np.all(got[20:] >= lower[20:] - 1e-3 * abs(cmd))
