@@ -8,6 +8,7 @@ linearisation error, and the kinematic model.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -331,3 +332,101 @@ def test_cli_refuses_bad_vehicle_file(tmp_path, capsys):
     rc = main(["compare", "--vehicle", str(path), "--manoeuvre", "step", "--sim", "nonlinear3"])
     err = capsys.readouterr().err
     assert rc == 2 and "mass_kg" in err and err.count("\n") == 1
+
+
+# --- the MuJoCo vehicle against the models -------------------------------------------
+
+
+@pytest.mark.parametrize("speed", [1.0, 2.0])
+@pytest.mark.parametrize("mode", ["front", "both", "counter"])
+def test_mujoco_matches_3dof_models_within_the_validation_bounds(speed, mode):
+    """Issue 3's bounds, 2-degree step: steady yaw rate 3 %, lateral velocity 5 %, roll
+    10 %, transient RMS 10 % of the peak, for the nonlinear bicycle and the linear 3-DOF.
+
+    Outputs that are about zero by symmetry (yaw rate and roll under in-phase steer,
+    where the vehicle crabs; V_w under counter-phase steer of a vehicle with a close
+    to b) are judged against 0.1 x their reference scale (``reference_scales``) rather
+    than relative to a near-zero number: at 1 m/s counter-phase, V_w settles at
+    1.1e-4 m/s, 0.3 % of the crab speed V A, and the models differ from the sim there
+    by 2e-5 m/s, which is 17 % of the residual but 0.06 % of the scale. For every
+    other output the judged error is the plain relative one.
+    """
+    m = cmp.make_manoeuvre(CONCIC3, "step", speed_mps=speed, steer_mode=mode)
+    c = cmp.compare(CONCIC3, m, sim_kind="mujoco", models=("nonlinear3", "linear3"))
+    for name, res in c.results.items():
+        assert res.adequate, (name, res.failed)
+        o = res.outputs
+        assert abs(o["yaw_rate_radps"]["steady_err_over_scale"]) <= 0.03
+        assert abs(o["lateral_speed_mps"]["steady_err_over_scale"]) <= 0.05
+        assert abs(o["roll_rad"]["steady_err_over_scale"]) <= 0.10
+        for out in LATERAL:
+            assert o[out]["rms_over_scale"] <= 0.10, (name, out)
+    # The signs agree with equations.md: a left turn (counter-clockwise yaw) rolls the
+    # body out (phi < 0) in the sim as in the models.
+    if mode != "both":
+        yaw = c.sim.signals["yaw_rate_radps"][-1]
+        assert yaw > 0 and c.sim.signals["roll_rad"][-1] < 0
+
+
+def test_mujoco_against_linear3_to_its_error_budget():
+    """MuJoCo vs linear 3-DOF, 2-degree front step at 1 m/s, against a budget of
+    known differences rather than the loose validation bounds:
+
+    * linearisation, second order in steer: <= delta^2 = 1.2e-3 (see
+      ``test_linearisation_error_is_second_order_in_steer``);
+    * rolling resistance at the steered units, first order: f_r W |1/2 - b/L| / C_f
+      = 1.6e-4 (``test_rolling_resistance_leaves_a_first_order_residual``);
+    * transient only: MuJoCo's steering position servo behind the tau filter adds a
+      delay D to the first-order lag. D is measured from the sim's own steer angle
+      (the area between the ideal lag's step response and the joint angle, over the
+      amplitude). A delay D on a lag's step response leaves an error A (D/tau)
+      e^(-t/tau), whose RMS over the record T is (D/tau) sqrt(tau / 2T) of the peak A;
+      the yaw rate, one more low-pass stage on, may carry up to 25 % more or less.
+      Delaying linear3's commands by D (to the 1 ms grid) must then remove most of
+      it (below 0.2 %), which shows the servo is the cause.
+    """
+    v = CONCIC3
+    amp = math.radians(2.0)
+    m = cmp.make_manoeuvre(v, "step", steer_mode="front", amplitude_rad=amp)
+    dt = 0.001
+    sim = cmp.run_plant(make_plant("mujoco", v, dt), m, dt, "mujoco")
+    ideal = cmp.run_linear(v, "linear3", m, dt, substeps=2)
+    res = cmp.compare_traces(v, m, sim, ideal, cmp.Tolerance())
+    residual = abs(v.rolling_resistance * v.weight_n * (0.5 - v.cg_to_rear_m / v.wheelbase_m))
+    steady_budget = amp**2 + residual / v.cornering_stiffness_front_n_per_rad
+    for out in ("yaw_rate_radps", "lateral_speed_mps"):
+        assert abs(res.outputs[out]["steady_rel_err"]) <= steady_budget, out
+    delay = float(
+        np.sum(ideal.signals["front_steer_rad"] - sim.signals["front_steer_rad"]) * dt / amp
+    )
+    assert 0.0 <= delay <= 0.01  # a servo, not a second lag
+    tau, record = v.steer_lag_s, m.duration_s
+    delay_budget = (delay / tau) * math.sqrt(tau / (2 * record))
+    assert res.outputs["yaw_rate_radps"]["rms_over_peak"] <= 1.25 * delay_budget + amp**2
+    delayed = dataclasses.replace(m, start_s=m.start_s + dt * round(delay / dt))
+    res_d = cmp.compare_traces(
+        v, m, sim, cmp.run_linear(v, "linear3", delayed, dt, substeps=2), cmp.Tolerance()
+    )
+    assert res_d.outputs["yaw_rate_radps"]["rms_over_peak"] <= 2e-3
+
+
+def test_cli_default_sim_is_mujoco(tmp_path, capsys):
+    rc = main(
+        [
+            "compare",
+            "--vehicle",
+            "concic3",
+            "--manoeuvre",
+            "step",
+            "--models",
+            "linear3",
+            "--out",
+            str(tmp_path),
+            "--json",
+        ]
+    )
+    assert rc == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["sim"] == "mujoco"
+    assert data["adequate_models"] == ["linear3"]
+    assert abs(data["models"]["linear3"]["yaw_rate_steady_rel_err"]) <= 0.03
