@@ -30,6 +30,23 @@ I_z], alpha_2 = [C_f, C_r, K_phi, D_phi], alpha_3 = [a, b, h, V]) the net
 change Delta x^(k) = sum_{j in k} lambda_j Delta alpha_j, and per state i
 the L2 measure I_k,i(t) = integral_0^t (Delta x^(k)_i)^2 dt, i.e. (6.16) with
 Z = e_i e_i^T.
+
+Two exact structural facts the numbers show (and the tests check). Every term of
+(6.17)-(6.19) is linear in [M, M_s, I_x, I_z, C_f, C_r, K_phi, D_phi] (the gravity
+moment M_s g h with M_s), so scaling all eight by one factor changes nothing:
+sum_j alpha_j lambda_j = 0 over alpha_1 and alpha_2, hence Delta x^(1) = -Delta x^(2)
+for the same relative perturbation and the L2 measures of alpha_1 and alpha_2 are
+equal. And M_s and h enter only as the product M_s h, so their relative effects are
+identical.
+
+Steering input: the thesis applies 10-degree steps "to the front and rear wheels".
+On a double-steer vehicle this module steps them in counter phase (a turn), the
+reading under which the thesis's statements hold: yaw rate rising with V and falling
+with a and b (Omega ~ 2 V delta / L). In phase (a crab) CONCIC III barely yaws at all.
+
+Beyond the thesis, :func:`run_closed_loop_study` perturbs the plant of a scenario
+parameter by parameter under its nominal controller and ranks the parameters by the
+change of the RMS and maximum path offset.
 """
 
 from __future__ import annotations
@@ -331,8 +348,11 @@ _SHORT = {"lateral_speed_mps": "V_w", "yaw_rate_radps": "Omega", "roll_rate_radp
 
 
 def format_report(study: SensitivityStudy) -> str:
+    from scipy.integrate import trapezoid
+
     v = study.vehicle
     eff = study.relative_effect()
+    norms = np.sqrt(trapezoid(study.nominal**2, study.time_s, axis=0))
     lines = [
         f"{v.name} at {study.speed_mps:g} m/s: sixth-order model (6.24)-(6.30), "
         f"{math.degrees(study.step_rad):g} deg {study.steer_mode} steer step, "
@@ -341,6 +361,9 @@ def format_report(study: SensitivityStudy) -> str:
         "",
         "Relative effect ||Delta x_i|| / ||x_i|| (L2 over the horizon), per parameter:",
         f"  {'param':<7}{'nominal':>12}" + "".join(f"{_SHORT[s]:>10}" for s in RANKED_STATES),
+        f"  {'||x_i||':<19}"
+        + "".join(f"{norms[_STATE_INDEX[s]]:>10.3g}" for s in RANKED_STATES)
+        + "  (nominal L2 norm of the state: the scale of the percentages)",
     ]
     for j, name in enumerate(PARAMETER_NAMES):
         cells = "".join(f"{100 * eff[j, _STATE_INDEX[s]]:9.2f}%" for s in RANKED_STATES)
@@ -353,6 +376,10 @@ def format_report(study: SensitivityStudy) -> str:
         meas = study.l2_measure(vec)[-1]
         cells = "  ".join(f"{_SHORT[s]} {meas[_STATE_INDEX[s]]:.3e}" for s in RANKED_STATES)
         lines.append(f"  {vec} [{', '.join(members)}]: {cells}")
+    lines.append(
+        "  (alpha_1 and alpha_2 agree: scaling every mass and every force coefficient "
+        "together leaves the motion unchanged)"
+    )
     return "\n".join(lines)
 
 
