@@ -26,6 +26,15 @@ mean over the last part of the hold, for a sine the amplitude of the
 least-squares fit at the input frequency over whole periods after the
 transient (the steady-state gain), for the double lane change none (there is
 no steady state; ``None`` in the JSON).
+
+The verdict (``Tolerance``, issue 3's bounds) uses the same errors taken
+relative to ``max(|sim value|, 0.1 x reference scale)`` (``reference_scales``):
+identical to the plain relative errors except for outputs that are about zero
+by symmetry, such as the yaw rate and roll of in-phase steer (the vehicle
+crabs) or the lateral velocity of counter-phase steer with a close to b, whose
+plain relative errors are ratios of round-off-sized numbers. The JSON keeps
+both (``steady_rel_err``/``rms_over_peak`` and ``steady_err_over_scale``/
+``rms_over_scale``).
 """
 
 from __future__ import annotations
