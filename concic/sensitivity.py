@@ -171,6 +171,33 @@ class SensitivityStudy:
         idx = [PARAMETER_NAMES.index(p) for p in VECTORS[vector]]
         return self.delta_x[idx].sum(axis=0)
 
+    def resimulated_delta_x(self) -> np.ndarray:
+        """Delta x_j(t) by re-solving the model with alpha_j at (1 + perturb) x nominal.
+
+        The first-order Delta x (6.34) is what the thesis plots; this is the change it
+        approximates, so a user sees where +perturb is no longer small (1/V, 1/I_z, ...).
+        The response to a step is exact on the uniform time grid by the matrix
+        exponential of the model augmented with the constant input: (n_par, n_t, 6).
+        """
+        from scipy.linalg import expm
+
+        dt = float(self.time_s[1] - self.time_s[0])
+        u = self.step_rad * steer_map(self.steer_mode)[:, 0]
+        out = np.empty_like(self.sensitivity)
+        for j in range(self.alpha.size):
+            alpha = self.alpha.copy()
+            alpha[j] *= 1.0 + self.perturb
+            a_mat, b_mat = sixth_order_matrices(alpha, self.vehicle.steer_lag_s)
+            aug = np.zeros((7, 7))
+            aug[:6, :6], aug[:6, 6] = a_mat, b_mat @ u
+            step = expm(aug * dt)
+            z = np.zeros(7)
+            z[6] = 1.0
+            for k in range(self.time_s.size):
+                out[j, k] = z[:6]
+                z = step @ z
+        return out - self.nominal[None]
+
     def l2_measure(self, vector: str) -> np.ndarray:
         """I_k,i(t) = integral_0^t (Delta x^(k)_i)^2 dt (6.16), per state: (n_t, 6)."""
         from scipy.integrate import cumulative_trapezoid
@@ -203,6 +230,7 @@ class SensitivityStudy:
     def to_dict(self) -> dict[str, Any]:
         eff = self.relative_effect()
         dx = self.delta_x
+        exact = self.resimulated_delta_x()
         params = {}
         for j, name in enumerate(PARAMETER_NAMES):
             params[name] = {
@@ -214,6 +242,9 @@ class SensitivityStudy:
                 "delta_x_peak": {
                     s: float(dx[j, np.argmax(np.abs(dx[j, :, i])), i])
                     for s, i in ((s, _STATE_INDEX[s]) for s in RANKED_STATES)
+                },
+                "delta_x_final_resimulated": {
+                    s: float(exact[j, -1, _STATE_INDEX[s]]) for s in RANKED_STATES
                 },
             }
         l2 = {}
@@ -426,6 +457,7 @@ def write_figures(study: SensitivityStudy, out_dir) -> list:
     out_dir.mkdir(parents=True, exist_ok=True)
     t = study.time_s
     dx = study.delta_x
+    exact = study.resimulated_delta_x()
     paths = []
     pct = f"+{100 * study.perturb:g} %"
     for j, name in enumerate(PARAMETER_NAMES):
@@ -433,11 +465,14 @@ def write_figures(study: SensitivityStudy, out_dir) -> list:
         for ax, state in zip(axes, RANKED_STATES, strict=True):
             i = _STATE_INDEX[state]
             ax.plot(t, study.nominal[:, i], "k-", label="nominal")
-            ax.plot(t, study.nominal[:, i] + dx[j, :, i], "C3--", label=f"{name} {pct}")
+            ax.plot(t, study.nominal[:, i] + dx[j, :, i], "C3--", label=f"{name} {pct}, λ Δα")
+            ax.plot(t, study.nominal[:, i] + exact[j, :, i], "C0:", label="re-solved")
             ax.set_title(state)
             ax.set_xlabel("t [s]")
         axes[0].legend()
-        fig.suptitle(f"{study.vehicle.name}: effect of {name} {pct} (first order, Delta x = λ Δα)")
+        fig.suptitle(
+            f"{study.vehicle.name}: effect of {name} {pct} (first order (6.34) and re-solved)"
+        )
         path = out_dir / f"param_{name}.png"
         fig.savefig(path, dpi=80)
         plt.close(fig)

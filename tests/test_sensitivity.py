@@ -475,3 +475,15 @@ def test_closed_loop_runs_that_fail_or_are_refused(tmp_path):
     data = json.loads(json.dumps(study.to_dict(), allow_nan=False))
     assert data["parameters"]["M"]["minus"]["status"] == "invalid"
     assert data["parameters"]["a"]["max_abs_offset_m"]["relative_change_plus"] is None
+
+
+def test_resimulated_change_is_the_perturbed_linear6_response():
+    v, speed = PRESETS["car_os"], 25.0
+    study = run_study(v, speed, perturb=0.2, n_samples=101)
+    t = study.time_s
+    x0 = step_response(v, speed, study.steer_mode, study.step_rad, t)
+    exact = study.resimulated_delta_x()
+    for pname in ("V", "C_r", "h"):
+        j = PARAMETER_NAMES.index(pname)
+        x1 = step_response(*perturbed(v, speed, pname, 1.2), study.steer_mode, study.step_rad, t)
+        assert np.allclose(exact[j], x1 - x0, rtol=0, atol=1e-9 * np.abs(x0).max()), pname
