@@ -1,7 +1,9 @@
 """Step rate of the MuJoCo testbed with tyre forces against the same model stepped bare.
 
-Variants, measured interleaved in one run (the machine is noisy, so rounds
-alternate and the median of each is reported):
+Variants, measured interleaved in one run. The machine is shared and noisy,
+so every round runs each variant once (in a rotating order) and the ratio is
+taken per round (paired); reported are the median of those paired ratios and
+the ratio of the best (least disturbed) rates.
 
 * ``bare``: the plant's own compiled model (frictionless wheel contacts) in a
   fresh MjData, ``mujoco.mj_step(nstep=N)`` (a C loop), no tyre forces,
@@ -28,8 +30,8 @@ from concic.sim.plant import MujocoPlant
 from concic.types import Pose2D, SteerCommand
 from concic.vehicles import PRESETS
 
-N_STEPS = 20_000
-ROUNDS = 7
+N_STEPS = 10_000
+ROUNDS = 15
 SPEED_MPS = 1.0
 
 
@@ -70,28 +72,42 @@ def main() -> dict:
     for run in runners.values():  # warm-up: numba compilation, caches
         run()
     rates: dict[str, list[float]] = {k: [] for k in runners}
-    for _ in range(ROUNDS):
+    order = list(runners)
+    for r in range(ROUNDS):
         for p in (plant, bare_plant):  # keep every variant near the start, at 1 m/s
             p.reset(Pose2D(), SPEED_MPS)
-        for name, run in runners.items():
+        for name in order[r % len(order) :] + order[: r % len(order)]:
             t0 = time.perf_counter()
-            run()
+            runners[name]()
             rates[name].append(N_STEPS / (time.perf_counter() - t0))
     med = {k: statistics.median(v) for k, v in rates.items()}
+    best = {k: max(v) for k, v in rates.items()}
+
+    def paired(name: str) -> float:
+        return statistics.median(a / b for a, b in zip(rates[name], rates["bare"], strict=True))
+
     result = {
         "vehicle": vehicle.name,
         "physics_dt_s": plant.physics_dt_s,
         "steps_per_round": N_STEPS,
         "rounds": ROUNDS,
-        "steps_per_s": {k: round(v) for k, v in med.items()},
-        "ratio_tyres_over_bare": med["tyres"] / med["bare"],
-        "ratio_tyres_logged_over_bare": med["tyres_logged"] / med["bare"],
+        "steps_per_s_median": {k: round(v) for k, v in med.items()},
+        "steps_per_s_best": {k: round(v) for k, v in best.items()},
+        "ratio_tyres_over_bare": paired("tyres"),
+        "ratio_tyres_over_bare_best": best["tyres"] / best["bare"],
+        "ratio_tyres_logged_over_bare": paired("tyres_logged"),
         "goal_ratio": 0.8,
     }
     result["goal_met"] = result["ratio_tyres_over_bare"] >= 0.8
     for k, v in med.items():
-        print(f"  {k:13s} {v / 1e3:7.1f} k steps/s  ({1e6 / v:5.1f} us/step)")
-    print(f"  ratio tyres/bare {result['ratio_tyres_over_bare']:.3f} (goal >= 0.8)")
+        print(
+            f"  {k:13s} median {v / 1e3:6.1f} k steps/s ({1e6 / v:5.1f} us/step), "
+            f"best {best[k] / 1e3:6.1f} k"
+        )
+    print(
+        f"  ratio tyres/bare: paired median {result['ratio_tyres_over_bare']:.3f}, "
+        f"best {result['ratio_tyres_over_bare_best']:.3f} (goal >= 0.8)"
+    )
     return result
 
 
