@@ -17,6 +17,7 @@ import pytest
 from concic import GRAVITY_MPS2
 from concic.errors import InputError, SimulationError
 from concic.plants import make_plant
+from concic.sim.tyres import TyreModel
 from concic.types import Plant, Pose2D, SteerCommand, WheelSpeedCommand, state_to_row
 from concic.vehicles import PRESETS, Vehicle
 
@@ -267,3 +268,42 @@ def test_torque_command_needs_one_torque_per_driven_wheel(plants):
     p.reset(Pose2D(), 0.0)
     with pytest.raises(InputError, match="drive_torque_nm"):
         p.step(SteerCommand(drive_torque_nm=(1.0,)))
+
+
+def test_saturating_tyres_never_exceed_mu_n(plants):
+    """Option TyreModel(saturate=True): |F_y| <= mu N on every wheel, even in a skid."""
+    v = PRESETS["concic3"].replace(tyre_friction_coefficient=0.1)
+    p = make_plant("mujoco", v, 0.001, tyre=TyreModel(saturate=True))
+    p.reset(Pose2D(), 2.0)
+    out = np.zeros((1500, len(p.signal_names)))
+    p.step(SteerCommand(0.6, -0.6, speed_mps=2.0), 1500, out)
+    names = p.signal_names
+    for w in p.wheel_names:
+        f_y = out[:, names.index(f"lateral_force_n/{w}")]
+        load = out[:, names.index(f"wheel_load_n/{w}")]
+        assert np.all(np.abs(f_y) <= 0.1 * load + 1e-9)
+    front = names.index("lateral_force_n/front")
+    assert np.max(np.abs(out[:, front]) / out[:, names.index("wheel_load_n/front")]) > 0.099
+
+
+@pytest.mark.parametrize(
+    ("options", "field"),
+    [
+        ({"speed_loop_bandwidth_radps": 0.0}, "speed_loop_bandwidth_radps"),
+        ({"wheel_speed_bandwidth_radps": -1.0}, "wheel_speed_bandwidth_radps"),
+    ],
+)
+def test_bad_options_are_refused_with_input_error(options, field):
+    with pytest.raises(InputError, match=field):
+        make_plant("mujoco", PRESETS["concic3"], 0.001, **options)
+
+
+@pytest.mark.parametrize("dt", [0.0, -0.001, 0.05, float("nan")])
+def test_bad_physics_step_is_refused_with_input_error(dt):
+    with pytest.raises(InputError, match="physics_dt_s"):
+        make_plant("mujoco", PRESETS["concic3"], dt)
+
+
+def test_layout_without_mujoco_model_is_refused():
+    with pytest.raises(InputError, match="layout"):
+        make_plant("mujoco", PRESETS["car_us"], 0.001)

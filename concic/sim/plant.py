@@ -62,7 +62,18 @@ if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
 
 from dm_control.mujoco import Physics, wrapper
 
-_LIB = ctypes.CDLL(str(Path(mujoco.__file__).parent / f"libmujoco.so.{mujoco.__version__}"))
+
+def _libmujoco() -> ctypes.CDLL:
+    """The libmujoco the bindings loaded (same file, so dlopen returns the same instance)."""
+    here = Path(mujoco.__file__).parent
+    exact = here / f"libmujoco.so.{mujoco.__version__}"
+    candidates = [exact] if exact.exists() else sorted(here.glob("libmujoco.so*"))
+    if not candidates:
+        raise ImportError(f"no libmujoco shared library next to {mujoco.__file__}")
+    return ctypes.CDLL(str(candidates[0]))
+
+
+_LIB = _libmujoco()
 _mj_step1 = _LIB.mj_step1
 _mj_step1.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
 _mj_step1.restype = None
