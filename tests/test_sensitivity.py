@@ -231,6 +231,8 @@ def test_cli_text_report(capsys):
         (["--vehicle", "concic3", "--step-deg", "60"], "--step-deg"),
         (["--vehicle", "car_us", "--steer-mode", "rear"], "--steer-mode"),
         (["--vehicle", "diffdrive"], "layout"),
+        (["--vehicle", "concic3", "--parameters", "a"], "--parameters"),
+        (["--vehicle", "concic3", "--set", "seed=1"], "--set"),
     ],
 )
 def test_bad_input_one_line_exit_2(capsys, argv, needle):
@@ -408,9 +410,11 @@ def test_cli_scenario_json_and_files(tmp_path, capsys):
 
 def test_cli_scenario_text_report(tmp_path, capsys):
     sc = write_scenario(tmp_path, "kinematic", LANE_CHANGE, duration_s=1.0)
-    assert main(["sensitivity", "--scenario", str(sc)]) == 0
+    assert main(["sensitivity", "--scenario", str(sc), "--parameters", "tau, b"]) == 0
     out = capsys.readouterr().out
-    assert "Ranking" in out and "rms_offset_m" in out and "tau" in out
+    assert "Ranking" in out and "rms_offset_m" in out
+    rows = [line.split()[0] for line in out.splitlines() if line.startswith("  ")]
+    assert "tau" in rows and "b" in rows and "M" not in rows and "a" not in rows
 
 
 @pytest.mark.parametrize(
@@ -421,6 +425,9 @@ def test_cli_scenario_text_report(tmp_path, capsys):
         (["--perturb", "1"], "--perturb"),
         (["--perturb", "-0.1"], "--perturb"),
         (["--set", "simulation.duration_s=-1"], "duration_s"),
+        (["--parameters", "a,wheel"], "--parameters"),
+        (["--parameters", "a,a"], "--parameters"),
+        (["--parameters", ""], "--parameters"),
     ],
 )
 def test_cli_scenario_bad_input(tmp_path, capsys, extra_argv, needle):

@@ -54,6 +54,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="KEY=VALUE",
         help="scenario override, as for concic run (with --scenario; repeatable)",
     )
+    p.add_argument(
+        "--parameters",
+        metavar="P1,P2,...",
+        help="with --scenario: only these plant parameters (default all: M, M_s, I_x, I_z, "
+        "C_f, C_r, K_phi, D_phi, a, b, h, tau), e.g. a,b,tau for a slow MuJoCo scenario",
+    )
     p.add_argument("--out", metavar="DIR", help="write CSV tables and PNG figures to DIR")
     p.add_argument("--json", action="store_true", help="print the full result as JSON")
     p.set_defaults(handler=_run)
@@ -64,6 +70,8 @@ def _run(args: argparse.Namespace) -> int:
         return _run_scenario(args)
     if args.overrides:
         raise InputError("--set", "set", "only applies with --scenario")
+    if args.parameters is not None:
+        raise InputError("--parameters", "parameters", "only applies with --scenario")
     from concic import sensitivity
     from concic.vehicles import resolve_vehicle
 
@@ -113,6 +121,7 @@ def _run_scenario(args: argparse.Namespace) -> int:
         args.scenario,
         perturb=parse_float(args.perturb, "--perturb", "perturb", "(a fraction)", low=0.0),
         overrides=tuple(args.overrides),
+        parameters=None if args.parameters is None else _parameter_list(args.parameters),
     )
     written = []
     if args.out:
@@ -129,3 +138,18 @@ def _run_scenario(args: argparse.Namespace) -> int:
         if written:
             print(f"\nwrote {len(written)} files to {args.out}/")
     return 0
+
+
+def _parameter_list(text: str) -> tuple[str, ...]:
+    from concic.sensitivity import CLOSED_LOOP_PARAMETERS
+
+    names = tuple(n.strip() for n in text.split(","))
+    allowed = ", ".join(CLOSED_LOOP_PARAMETERS)
+    for name in names:
+        if name not in CLOSED_LOOP_PARAMETERS:
+            raise InputError(
+                "--parameters", "parameters", f"unknown parameter {name!r}; allowed: {allowed}"
+            )
+    if len(set(names)) != len(names):
+        raise InputError("--parameters", "parameters", f"lists a parameter twice: {text!r}")
+    return names
