@@ -22,9 +22,15 @@ from concic.dynamics.tracking import kinematic_slow_subsystem
 from concic.errors import InputError
 from concic.paths.shapes import circle, sine, straight
 from concic.plants import make_plant
-from concic.types import Observation, PathErrors, VehicleState
+from concic.types import Observation, PathErrors, SteerCommand, VehicleState
 from concic.vehicles import PRESETS
-from controllers.lqr import LagAwareLqrController, LagAwareLqrParams, LqrController, LqrParams
+from controllers.lqr import (
+    LagAwareLqrController,
+    LagAwareLqrParams,
+    LqrController,
+    LqrParams,
+    trim_curvatures,
+)
 from controllers.lqr_double import DoubleSteerLqrController, DoubleSteerLqrParams
 from controllers.lqr_slow import SlowLqrController, SlowLqrParams, slow_lqr_gain
 from controllers.preview import PreviewController, PreviewParams, predict_pose
@@ -212,7 +218,7 @@ def _fig77(name: str, kind: str):
         CONTROLLERS[name](),
         LINE,
         V3,
-        duration_s=12.0,
+        duration_s=9.0,
         control_dt_s=CONTROL_DT,
         speed_mps=SPEED,
         initial_offset_m=E0,
@@ -341,6 +347,40 @@ def test_predicted_pose_is_the_arc_of_held_body_velocities(vw, om):
 
 
 # --- trims, limits, guards -------------------------------------------------------------------
+
+
+class _TrimOnly:
+    """Open loop: the LQR's trim alone, u_ff(V) kappa_input(s), no feedback."""
+
+    def __init__(self, lag_m, lead_s):
+        self.lag_m, self.lead_s = lag_m, lead_s
+
+    def reset(self, vehicle, path):
+        self.vehicle, self.path = vehicle, path
+        self.u_ff = vehicle.wheelbase_m * (1.0 + vehicle.stability_factor_s2_per_m2 * SPEED**2)
+
+    def __call__(self, obs):
+        _, k_in = trim_curvatures(self.path, obs.errors.s_m, self.lag_m, SPEED * self.lead_s)
+        return SteerCommand(front_steer_rad=self.u_ff * k_in, speed_mps=SPEED)
+
+
+@pytest.mark.parametrize("lag", [False, True])
+def test_front_steer_trim_keeps_the_cg_on_a_varying_curvature_path_open_loop(lag):
+    """delta + (b/V) delta' = L kappa (the CG's sideslip b delta / L turns the velocity too),
+    led by tau for a lagged actuator: open loop on the kinematic plant the CG stays on a
+    gentle S path, while the static trim L kappa(s) drifts off by more than ten times as much."""
+    path = sine(0.2, 8.0, 1.0)
+    tau = V3.steer_lag_s if lag else 0.0
+    b = V3.cg_to_rear_m
+
+    def drift(ctrl):
+        plant = make_plant("kinematic", V3, 0.01, steer_lag=lag)
+        trace = simulate(plant, ctrl, path, V3, duration_s=8.0, control_dt_s=0.01, speed_mps=SPEED)
+        return float(np.max(np.abs(trace.offset_m)))
+
+    filtered, static = drift(_TrimOnly(b, tau)), drift(_TrimOnly(0.0, 0.0))
+    assert filtered < 0.006, (filtered, static)
+    assert static > 10.0 * filtered, (filtered, static)
 
 
 def test_understeer_trim_holds_a_circle_and_without_it_the_offset_stays():
