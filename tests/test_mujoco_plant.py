@@ -307,3 +307,15 @@ def test_bad_physics_step_is_refused_with_input_error(dt):
 def test_layout_without_mujoco_model_is_refused():
     with pytest.raises(InputError, match="layout"):
         make_plant("mujoco", PRESETS["car_us"], 0.001)
+
+
+def test_same_commands_give_bitwise_identical_runs(plants):
+    p = plants["tricycle"]
+    runs = []
+    for _ in range(2):
+        p.reset(Pose2D(0.5, 0.0, 0.3), 1.2)
+        out = np.zeros((800, len(p.signal_names)))
+        p.step(SteerCommand(0.2, speed_mps=1.5), 400, out[:400])
+        p.step(SteerCommand(-0.1, speed_mps=0.8), 400, out[400:])
+        runs.append(out)
+    assert np.array_equal(runs[0], runs[1])

@@ -1,0 +1,1 @@
+"""MuJoCo testbed: Vehicle -> MJCF builder (model), tyre-force kernel (tyres), plant (plant)."""
