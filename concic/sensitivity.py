@@ -332,6 +332,8 @@ def run_study(
     # Stacked linear system z' = S z + g, z = [x, mu_1, ..., mu_n_par] with the scaled
     # sensitivities mu_j = alpha_j lambda_j = dx/d(ln alpha_j): they all have the size of the
     # states, so one absolute tolerance fits every one (raw lambda_j span ten decades).
+    # A parameter at 0 (h = 0 in a user's file) keeps the raw lambda_j.
+    scale = np.where(alpha != 0.0, alpha, 1.0)
     big = np.zeros((n * (n_par + 1), n * (n_par + 1)))
     forcing = np.zeros(n * (n_par + 1))
     big[:n, :n] = a_mat
@@ -339,8 +341,8 @@ def run_study(
     for j in range(n_par):
         rows = slice(n * (j + 1), n * (j + 2))
         big[rows, rows] = a_mat
-        big[rows, :n] = alpha[j] * d_a[j]
-        forcing[rows] = alpha[j] * (d_b[j] @ u)
+        big[rows, :n] = scale[j] * d_a[j]
+        forcing[rows] = scale[j] * (d_b[j] @ u)
     time_s = np.linspace(0.0, horizon_s, n_samples)
     sol = solve_ivp(
         lambda _t, z: big @ z + forcing,
@@ -358,7 +360,7 @@ def run_study(
         raise SimulationError(t_fail, f"sensitivity integration failed: {sol.message}")
     z = sol.y.T  # (n_t, n (n_par+1))
     nominal = z[:, :n]
-    sens = np.stack([z[:, n * (j + 1) : n * (j + 2)] / alpha[j] for j in range(n_par)])
+    sens = np.stack([z[:, n * (j + 1) : n * (j + 2)] / scale[j] for j in range(n_par)])
     return SensitivityStudy(
         vehicle=v,
         speed_mps=speed_mps,

@@ -494,3 +494,22 @@ def test_resimulated_change_is_the_perturbed_linear6_response():
         j = PARAMETER_NAMES.index(pname)
         x1 = step_response(*perturbed(v, speed, pname, 1.2), study.steer_mode, study.step_rad, t)
         assert np.allclose(exact[j], x1 - x0, rtol=0, atol=1e-9 * np.abs(x0).max()), pname
+
+
+def test_zero_roll_arm():
+    """h = 0 decouples roll from the lateral motion: M_s (only ever in M_s h) then has no
+    effect, while h itself still has a first-order one (M_s h enters linearly)."""
+    v = PRESETS["concic3"].replace(roll_arm_m=0.0)
+    study = run_study(v, n_samples=201)
+    assert np.all(np.isfinite(study.sensitivity))
+    j_ms, j_h = PARAMETER_NAMES.index("M_s"), PARAMETER_NAMES.index("h")
+    assert np.abs(study.sensitivity[j_ms]).max() == 0.0
+    assert np.abs(study.sensitivity[j_h][:, 2]).max() > 0.0
+    assert np.all(study.delta_x[j_h] == 0.0)  # +20 % of nothing
+    t = study.time_s
+    x0 = step_response(v, 1.0, study.steer_mode, study.step_rad, t)
+    eps = 1e-6  # h >= 0: one-sided; the h^2 term in I makes its error O(eps)
+    hi = step_response(v.replace(roll_arm_m=eps), 1.0, study.steer_mode, study.step_rad, t)
+    fd = (hi - x0) / eps
+    assert np.abs(study.sensitivity[j_h] - fd).max() <= 1e-4 * np.abs(fd).max()
+    assert np.abs(x0 - study.nominal).max() <= 1e-8 * np.abs(x0).max()
