@@ -27,7 +27,8 @@ tyre force of that step.
 
 Errors: a MuJoCo warning raised during the step (e.g. ``mjWARN_BADQACC``,
 after which MuJoCo resets the data), a non-finite state, a body speed beyond
-``100 * max_speed_mps`` or a roll beyond 90 degrees raise
+``100 * max_speed_mps``, a roll beyond 90 degrees or a base tilted more than
+60 degrees from upright (tipped over) raise
 ``SimulationError`` with the time of the failing step and the reason.
 """
 
@@ -116,7 +117,8 @@ N_C = 14
 MODE_SPEED, MODE_TORQUE, MODE_WHEEL_SPEED, MODE_FREE = range(4)
 Z_INT_SPEED, Z_INT_WL, Z_INT_WR = range(3)
 N_Z = 3
-STATUS_OK, STATUS_WARNING, STATUS_NONFINITE, STATUS_SPEED, STATUS_ROLL = range(5)
+STATUS_OK, STATUS_WARNING, STATUS_NONFINITE, STATUS_SPEED, STATUS_ROLL, STATUS_TIPPED = range(6)
+TIP_COS = 0.5  # base z axis more than 60 degrees from vertical: the vehicle tipped over
 N_BODY_SIGNALS = 11
 
 
@@ -342,6 +344,10 @@ def _run(
             return k, STATUS_SPEED
         if abs(row[6]) > 0.5 * math.pi:
             return k, STATUS_ROLL
+        a = btab[B_QPOS_FREE]
+        qx, qy = qpos[a + 4], qpos[a + 5]
+        if 1.0 - 2.0 * (qx * qx + qy * qy) < TIP_COS:
+            return k, STATUS_TIPPED
         if write_out:
             for j in range(N_BODY_SIGNALS):
                 out[k, j] = row[j]
@@ -589,6 +595,7 @@ class MujocoPlant:
             STATUS_NONFINITE: "non-finite state (qpos or qvel)",
             STATUS_SPEED: f"body speed beyond {self._ctl[C_SPEED_MAX]:g} m/s",
             STATUS_ROLL: "roll angle beyond 90 degrees: the body rolled over",
+            STATUS_TIPPED: "base tilted beyond 60 degrees: the vehicle tipped over",
         }[status]
 
     def _set_command(self, command: Command) -> None:
