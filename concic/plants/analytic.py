@@ -66,6 +66,13 @@ from concic.vehicles import Axle, Layout, Vehicle
 AXLE_WHEELS = ("front", "rear")
 
 
+class _NonFinite(Exception):
+    def __init__(self, time_s: float, names: str) -> None:
+        super().__init__(names)
+        self.time_s = float(time_s)
+        self.names = names
+
+
 class _SpeedLoop:
     """PI speed loop on V_u: F = f_r M g + M (k_p e + k_i I), |F| <= mu M g.
 
@@ -160,7 +167,11 @@ class AnalyticPlant:
         t_eval = t0 + self._dt * np.arange(1, n_steps + 1)
         with np.errstate(all="ignore"):
             try:
-                sol = solve_ivp(self._rhs, (t0, t_eval[-1]), self._z, t_eval=t_eval, **self._solver)
+                sol = solve_ivp(
+                    self._guarded_rhs, (t0, t_eval[-1]), self._z, t_eval=t_eval, **self._solver
+                )
+            except _NonFinite as err:
+                raise SimulationError(err.time_s, f"non-finite derivative ({err.names})") from None
             except (ValueError, ZeroDivisionError, OverflowError) as err:
                 raise SimulationError(t0, f"integration failed: {err}") from None
         if sol.status < 0 or sol.y.shape[1] != n_steps:
@@ -173,6 +184,16 @@ class AnalyticPlant:
         self._z = sol.y[:, -1].copy()
         self._steps += n_steps
         return self._state(self.time_s, self._z)
+
+    def _guarded_rhs(self, t: float, z: np.ndarray) -> np.ndarray:
+        # Stop at the first non-finite rate: some solvers (LSODA) would otherwise
+        # retry with ever smaller steps for a very long time before giving up.
+        dz = self._rhs(t, z)
+        if not np.all(np.isfinite(dz)):
+            names = (*self._state_names(), *("controller",) * self._n_aux)
+            bad = [names[i] for i in np.flatnonzero(~np.isfinite(dz)) if i < len(names)]
+            raise _NonFinite(t, ", ".join(bad))
+        return dz
 
     # --- commands ------------------------------------------------------------
     def _set_defaults(self, speed_mps: float) -> None:
