@@ -13,6 +13,7 @@ from __future__ import annotations
 import itertools
 import math
 
+import control
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
@@ -324,3 +325,25 @@ def test_dynamic_bicycle_converges_to_kinematic_as_stiffness_grows():
         ratios = np.array(series[:-1]) / np.array(series[1:])
         assert np.all((ratios > 8.0) & (ratios < 12.0)), ratios
     assert errs[0] > 1e-3  # the soft tyre really does slip (the test can fail)
+
+
+@pytest.mark.parametrize("roll", [True, False])
+def test_python_control_linearize_agrees(roll):
+    """The same check through python-control's own linearize on the I/O-system views."""
+    v = _no_roll_resistance("car_us")
+    speed = 25.0
+    p = nl.BicycleParams(v)
+    sys_ = nl.bicycle_iosystem(p, roll)
+    x0 = np.zeros(sys_.nstates)
+    x0[nl.I_VU] = speed
+    lin_sys = control.linearize(sys_, x0, np.zeros(sys_.ninputs))
+    idx = LAT3 if roll else LAT2
+    a_ref, b_ref = (lin.linear3 if roll else lin.linear2)(v, speed)
+    assert_allclose(lin_sys.A[np.ix_(idx, idx)], a_ref, rtol=1e-4, atol=1e-6 * _scale(a_ref))
+    assert_allclose(lin_sys.B[idx, :2], b_ref, rtol=1e-4, atol=1e-6 * _scale(b_ref))
+    p4 = nl.FourWheelParams(v, wheel_inertia=False)
+    sys4 = nl.four_wheel_iosystem(p4)
+    x4, u4 = _four_wheel_point(p4, speed)
+    lin4 = control.linearize(sys4, x4, u4)
+    a3, _ = lin.linear3(v, speed)
+    assert_allclose(lin4.A[np.ix_(LAT3, LAT3)], a3, rtol=1e-4, atol=1e-6 * _scale(a3))

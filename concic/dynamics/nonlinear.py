@@ -408,3 +408,40 @@ def four_wheel(t: float, x, u, params: FourWheelParams) -> np.ndarray:
 def four_wheel_outputs(t: float, x, u, params: FourWheelParams) -> dict:
     """Per-contact signals in ``Vehicle.wheels()`` order, steer angles, lateral acceleration."""
     return _four_wheel_eval(x, u, params)[1]
+
+
+# --- python-control views --------------------------------------------------------
+
+
+def bicycle_iosystem(params: BicycleParams, roll: bool = True):
+    """``bicycle3`` (or ``bicycle2``) as a python-control ``NonlinearIOSystem``.
+
+    Outputs are the states, so ``control.linearize`` gives (A, B) directly.
+    """
+    import control  # the pure functions above do not need python-control
+
+    f = bicycle3 if roll else bicycle2
+    states = list(bicycle_state_names(params, roll))
+    return control.nlsys(
+        lambda t, x, u, _: f(t, x, u, params),
+        None,
+        states=states,
+        inputs=list(INPUTS_BICYCLE),
+        outputs=states,
+        name="bicycle3" if roll else "bicycle2",
+    )
+
+
+def four_wheel_iosystem(params: FourWheelParams):
+    """``four_wheel`` as a python-control ``NonlinearIOSystem`` (outputs = states)."""
+    import control
+
+    states = list(four_wheel_state_names(params))
+    return control.nlsys(
+        lambda t, x, u, _: four_wheel(t, x, u, params),
+        None,
+        states=states,
+        inputs=list(four_wheel_input_names(params)),
+        outputs=states,
+        name="four_wheel",
+    )
