@@ -571,10 +571,10 @@ class FourWheelPlant(AnalyticPlant):
         self.wheel_names_ = self.params.wheel_names
         self._names = nl.four_wheel_state_names(self.params)
         self._n_x = len(self._names)
+        # State index of each driven wheel's spin (spin states follow the 8 body states).
         spinning = [int(i) for i in self.params.spinning]
-        self._spin_index = (
-            [8 + spinning.index(int(i)) for i in self.params.driven] if (wheel_inertia) else []
-        )
+        driven = [int(i) for i in self.params.driven]
+        self._spin_index = [8 + spinning.index(i) for i in driven] if wheel_inertia else []
         n_drv = len(self.params.driven)
         r = vehicle.wheel_radius_m
         inertia = vehicle.wheel_inertia_kgm2 + vehicle.mass_kg * r * r / max(n_drv, 1)
