@@ -95,6 +95,11 @@ def test_static_loads_balance_the_weight(plants, name):
     # contact points may sit a fraction of a millimetre off the nominal point
     assert abs(loads @ x) < 1e-3 * v.weight_n
     assert abs(loads @ y) < 1e-3 * v.weight_n
+    # equal vertical springs under a rigid body: the minimum-norm solution of the statics
+    # (exact for the determinate tricycle; the builder's contact assumption for the others)
+    statics = np.array([np.ones_like(x), x, y])
+    expected = np.linalg.pinv(statics) @ [v.weight_n, 0.0, 0.0]
+    np.testing.assert_allclose(loads, expected, atol=5e-3 * v.weight_n)
 
 
 CASES = [
@@ -276,14 +281,23 @@ def test_saturating_tyres_never_exceed_mu_n(plants):
     p = make_plant("mujoco", v, 0.001, tyre=TyreModel(saturate=True))
     p.reset(Pose2D(), 2.0)
     out = np.zeros((1500, len(p.signal_names)))
-    p.step(SteerCommand(0.6, -0.6, speed_mps=2.0), 1500, out)
+    # coasting (no drive torque), so the lateral force has the friction circle to itself
+    p.step(SteerCommand(0.6, -0.6, drive_torque_nm=(0.0, 0.0)), 1500, out)
     names = p.signal_names
     for w in p.wheel_names:
         f_y = out[:, names.index(f"lateral_force_n/{w}")]
         load = out[:, names.index(f"wheel_load_n/{w}")]
         assert np.all(np.abs(f_y) <= 0.1 * load + 1e-9)
-    front = names.index("lateral_force_n/front")
-    assert np.max(np.abs(out[:, front]) / out[:, names.index("wheel_load_n/front")]) > 0.099
+    # the cap binds: where the linear tyre would give C |beta| >> mu N, the force sits at mu N
+    # (less the small longitudinal slip force of the coasting wheel)
+    f_y = np.abs(out[:, names.index("lateral_force_n/front")])
+    load = out[:, names.index("wheel_load_n/front")]
+    linear = v.cornering_stiffness_front_n_per_rad * np.abs(
+        out[:, names.index("slip_angle_rad/front")]
+    )
+    k = int(np.argmax(linear / load))
+    assert linear[k] > 5 * 0.1 * load[k]
+    assert f_y[k] > 0.9 * 0.1 * load[k]
 
 
 @pytest.mark.parametrize(

@@ -12,6 +12,18 @@ its CG ``roll_arm_m`` above the roll hinge; the base plus wheel parts carry the
 rest. Both the sprung CG and the total CG sit at ``cg_height_m`` above the
 ground, at the base frame's origin, so the base frame's origin *is* the
 vehicle's CG at zero roll (the reference point of the analytical models).
+
+Contact compliance: CONCIC III and the diffdrive layout stand on four
+contacts, so their static loads are statically indeterminate and follow the
+contacts' compliance. MuJoCo's soft contacts scale their regularisation
+with each body's ``invweight0``, which would let the light caster wheels
+carry a share set by their inertia (about 7 % each instead of 25 %). The
+builder instead gives every tyre the same vertical compliance: constant
+impedance, the tyre's ``solref`` dominating the floor's (``solmix``), and a
+time constant scaled by ``sqrt(invweight0_max / invweight0)``. The loads are
+then those of equal vertical springs under a rigid body (the minimum-norm
+load split), the assumption ``concic.dynamics.nonlinear.FourWheelParams``
+makes too.
 """
 
 from __future__ import annotations
@@ -46,6 +58,8 @@ _STEER_ARMATURE_FACTOR = 10.0  # reflected steering-motor inertia, in units of t
 # 2/omega of delay (2 ms); omega * dt <= 1 keeps the explicit stiffness term stable.
 _STEER_SERVO_RAD_PER_S = 1000.0
 _SWIVEL_ARMATURE_KGM2 = 0.003  # caster swivel bearing + stem: keeps the swivel mode slow
+_CONTACT_TIMECONST_S = 0.005  # stiffest tyre contact (the lightest wheel body's)
+_CONTACT_IMPEDANCE = 0.9  # constant, so every contact is a linear spring-damper
 
 
 @dataclass(frozen=True)
@@ -253,7 +267,22 @@ def build_spec(vehicle: Vehicle, physics_dt_s: float = 0.001) -> tuple[mujoco.Mj
         g.size = half
         # shell centred at the CG height: it reaches the floor only if the body rolls over
         g.pos = np.array([0.0, 0.0, h_roll])
+    _equalise_contact_compliance(spec, designs)
     return spec, designs
+
+
+def _equalise_contact_compliance(spec: mujoco.MjSpec, designs: tuple[WheelDesign, ...]) -> None:
+    """Same vertical compliance at every tyre (module docstring): solref ~ sqrt(invweight0)."""
+    probe = spec.compile()
+    invweight = np.array(
+        [probe.body_invweight0[probe.body(wd.parts.wheel_body).id][0] for wd in designs]
+    )
+    imp = _CONTACT_IMPEDANCE
+    for wd, inv_w in zip(designs, invweight, strict=True):
+        tyre = spec.geom(wd.parts.tyre_geom)
+        tyre.solref = np.array([_CONTACT_TIMECONST_S * math.sqrt(invweight.max() / inv_w), 1.0])
+        tyre.solimp = np.array([imp, imp, 0.001, 0.5, 2.0])
+        tyre.solmix = 1e6  # the tyre's parameters, not the floor's, define the contact
 
 
 def _set_steer_actuator(act, v: Vehicle, inertia_kgm2: float, dt_s: float) -> None:

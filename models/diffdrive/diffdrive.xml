@@ -17,7 +17,7 @@
       <default class="collision">
         <geom group="3" contype="2" conaffinity="1" condim="1" density="0" solref="0.005 1"/>
         <default class="wheel">
-          <geom type="cylinder" rgba="0.1 0.1 0.1 1"/>
+          <geom type="cylinder" rgba="0.1 0.1 0.1 1" solimp="0.9 0.9 0.001" solmix="1000000"/>
         </default>
       </default>
       <default class="roll">
