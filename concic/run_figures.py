@@ -26,6 +26,11 @@ def _figure(title: str, ylabel: str):
     return fig, ax
 
 
+def _legend(ax: Any) -> None:
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(loc="best")
+
+
 def _save(fig: Any, path: Path) -> Path:
     import matplotlib.pyplot as plt
 
@@ -44,13 +49,13 @@ def write_figures(result: Any, run_dir: Path) -> list[Path]:
     fig, ax = _figure(f"Offset e_d ({result.scenario.name})", "offset e_d (m)")
     ax.plot(t, result.offset_m, label=label)
     ax.axhline(0.0, color="k", lw=0.6)
-    ax.legend(loc="best")
+    _legend(ax)
     out.append(_save(fig, run_dir / "offset.png"))
 
     fig, ax = _figure("Orientation error e_theta", "e_theta (rad)")
     ax.plot(t, result.heading_error_rad, label=label)
     ax.axhline(0.0, color="k", lw=0.6)
-    ax.legend(loc="best")
+    _legend(ax)
     out.append(_save(fig, run_dir / "orientation_error.png"))
 
     fig, ax = _figure("Steering angle", "steering angle (rad)")
@@ -64,7 +69,7 @@ def write_figures(result: Any, run_dir: Path) -> list[Path]:
         for w in ("drive_left", "drive_right"):
             ax.plot(t, result.signal(f"wheel_speed_radps/{w}"), label=w)
     ax.axhline(0.0, color="k", lw=0.6)
-    ax.legend(loc="best")
+    _legend(ax)
     out.append(_save(fig, run_dir / "steering.png"))
 
     import matplotlib.pyplot as plt
@@ -78,6 +83,6 @@ def write_figures(result: Any, run_dir: Path) -> list[Path]:
     ax.set_ylabel("Y (m)")
     ax.set_title(f"Path and trace ({result.status})")
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="best")
+    _legend(ax)
     out.append(_save(fig, run_dir / "trajectory.png"))
     return out

@@ -767,6 +767,7 @@ def run_scenario(
     figures: bool = True,
     progress: bool = False,
     plant: Any = None,
+    on_control_step: Callable[[float], None] | None = None,
 ) -> RunResult:
     """Run a scenario (object or file). With ``out_dir``, write ``out_dir/<name>/<timestamp>/``.
 
@@ -782,7 +783,7 @@ def run_scenario(
     if plant is None:
         plant = make_scenario_plant(scenario)
     if out_dir is None:
-        return simulate(scenario, progress=progress, plant=plant)
+        return simulate(scenario, progress=progress, plant=plant, on_control_step=on_control_step)
 
     root = Path(out_dir)
     created = [d for d in (root / scenario.name, root) if not d.exists()]
@@ -802,7 +803,13 @@ def run_scenario(
             )
             _record_static(recorder, scenario, resolved)
         try:
-            result = simulate(scenario, recorder=recorder, progress=progress, plant=plant)
+            result = simulate(
+                scenario,
+                recorder=recorder,
+                progress=progress,
+                plant=plant,
+                on_control_step=on_control_step,
+            )
         finally:
             if recorder is not None:
                 recorder.close()

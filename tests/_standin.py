@@ -85,3 +85,30 @@ class KinematicStandIn:
             front_steer_rad=self.df,
             rear_steer_rad=self.dr,
         )
+
+
+class FailingController:
+    """Steers straight, then raises at ``fail_at_s``: a controller bug mid-run."""
+
+    fail_at_s = 1.0
+
+    def reset(self, vehicle, path):
+        pass
+
+    def __call__(self, observation):
+        if observation.time_s >= self.fail_at_s - 1e-9:
+            raise RuntimeError("controller bug for the test")
+        return SteerCommand(speed_mps=observation.speed_ref_mps)
+
+
+class NanController:
+    """Commands a NaN steering angle from ``nan_at_s`` on: the plant's state diverges."""
+
+    nan_at_s = 1.0
+
+    def reset(self, vehicle, path):
+        pass
+
+    def __call__(self, observation):
+        steer = math.nan if observation.time_s >= self.nan_at_s - 1e-9 else 0.0
+        return SteerCommand(front_steer_rad=steer, speed_mps=observation.speed_ref_mps)
