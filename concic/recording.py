@@ -100,6 +100,66 @@ class VehicleGeometry:
         )
 
 
+def geometry_from_mujoco(model, vehicle) -> VehicleGeometry | None:
+    """The 3D geometry of a compiled MuJoCo vehicle: the shell box, each ``<wheel>_tyre``
+    cylinder, steer or swivel axes and caster trails, at the model's reference pose.
+
+    Returns None when the model does not follow the naming of ``models/`` (a
+    ``base`` body, a ``shell`` box, a ``roll`` joint, ``<wheel>_tyre`` geoms).
+    """
+    import mujoco
+
+    def ident(kind, name: str) -> int:
+        return mujoco.mj_name2id(model, kind, name)
+
+    geom, body, joint = (
+        mujoco.mjtObj.mjOBJ_GEOM,
+        mujoco.mjtObj.mjOBJ_BODY,
+        mujoco.mjtObj.mjOBJ_JOINT,
+    )
+    base, shell, roll = ident(body, "base"), ident(geom, "shell"), ident(joint, "roll")
+    tyres = {w.name: ident(geom, f"{w.name}_tyre") for w in vehicle.wheels()}
+    if min(base, shell, roll, *tyres.values()) < 0:
+        return None
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)  # qpos0: upright, unrolled, wheels straight
+    origin = data.xpos[base].copy()
+    ground_z = min(
+        data.geom_xpos[g][2] - model.geom_size[g][0] for g in tyres.values()
+    )  # a tyre cylinder's size is (radius, half width)
+    roll_z = data.xanchor[roll][2]
+    wheels = []
+    for w in vehicle.wheels():
+        g = tyres[w.name]
+        wheel_body = model.geom_bodyid[g]
+        axis_body = model.body_parentid[wheel_body]  # the steering unit or caster fork
+        axis = data.xpos[axis_body] - origin
+        centre = data.geom_xpos[g] - origin
+        wheels.append(
+            WheelPart(
+                name=w.name,
+                x_m=float(axis[0]),
+                y_m=float(axis[1]),
+                radius_m=float(model.geom_size[g][0]),
+                width_m=float(2.0 * model.geom_size[g][1]),
+                steer_signal=None if w.steered is None else f"{w.steered.value}_steer_rad",
+                caster=w.caster,
+                trail_m=float(axis[0] - centre[0]) if w.caster else 0.0,
+            )
+        )
+    centre = data.geom_xpos[shell] - origin
+    return VehicleGeometry(
+        body_size_m=tuple(float(2.0 * h) for h in model.geom_size[shell]),
+        body_center_m=(
+            float(centre[0]),
+            float(centre[1]),
+            float(data.geom_xpos[shell][2] - roll_z),
+        ),
+        roll_axis_height_m=float(roll_z - ground_z),
+        wheels=tuple(wheels),
+    )
+
+
 class RunRecorder:
     """Buffers a run's arrays and streams them to ``run.rrd`` with ``send_columns``."""
 

@@ -843,10 +843,13 @@ def vehicle_geometry(scenario: Scenario, plant: Any) -> Any:
     """The 3D geometry to draw: the MuJoCo model's when the plant offers it."""
     from concic.recording import VehicleGeometry
 
-    geometry = getattr(plant, "geometry", None)
-    if callable(geometry):
-        built = geometry()
-        if isinstance(built, VehicleGeometry):
+    physics = getattr(plant, "physics", None)  # the MuJoCo plant's dm_control Physics
+    model = getattr(getattr(physics, "model", None), "ptr", None)
+    if model is not None:
+        from concic.recording import geometry_from_mujoco
+
+        built = geometry_from_mujoco(model, scenario.vehicle)
+        if built is not None:
             return built
     return VehicleGeometry.from_vehicle(scenario.vehicle)
 

@@ -1,0 +1,148 @@
+"""Recordings read back through rerun's own chunk reader equal the run's arrays."""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pytest
+from rerun.chunk import RrdReader
+
+from concic.recording import RunRecorder, read_series, read_static_text
+from concic.runner import FLUSH_EVERY_S, plant_available, run_scenario
+from concic.scenario import scenario_from_mapping
+from concic.vehicles import PRESETS
+
+DURATION_S = 7.3  # not a whole number of flush periods: the last block is partial
+
+
+def scenario(**extra):
+    data = {
+        "name": "recording_case",
+        "plant": "nonlinear3",
+        "vehicle": {"preset": "concic3"},
+        "path": {"shape": "circle", "radius_m": 3.0},
+        "speed": {"speed_mps": 1.0},
+        "initial": {"offset_m": 0.15, "heading_error_deg": 5.0},
+        "controller": {"name": "nonlinear"},
+        "disturbances": {"offset_noise_std_m": 0.002},
+        "simulation": {"duration_s": DURATION_S, "control_dt_s": 0.02, "record_3d_hz": 50.0},
+        "seed": 3,
+    }
+    data.update(extra)
+    return scenario_from_mapping(data, "test_recording")
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("runs")
+    return run_scenario(scenario(), out_dir=out, figures=False)
+
+
+def test_series_read_back_equal_the_runs_arrays(run) -> None:
+    assert DURATION_S > FLUSH_EVERY_S
+    written = run.series()
+    read = read_series(run.run_dir / "run.rrd")
+    assert sorted(read) == sorted(written)
+    for name, (t, values) in written.items():
+        t_read, v_read = read[name]
+        assert len(t_read) == len(t), name
+        np.testing.assert_allclose(t_read, t, rtol=0, atol=1e-9, err_msg=name)
+        np.testing.assert_array_equal(v_read, values, err_msg=name)
+
+
+def test_series_cover_what_the_issue_lists(run) -> None:
+    read = read_series(run.run_dir / "run.rrd")
+    n_physics = round(DURATION_S / 0.001) + 1
+    n_control = round(DURATION_S / 0.02)
+    for name in (
+        "errors/offset_m",
+        "errors/heading_error_rad",
+        "steering/front_rad",
+        "steering/rear_rad",
+        "steering/command/front_rad",
+        "speed/forward_mps",
+        "body/roll/roll_rad",
+        "tyres/wheel_load_n/front",
+        "tyres/slip_angle_rad/rear",
+        "tyres/lateral_force_n/front",
+    ):
+        assert len(read[name][0]) == n_physics, name
+    assert len(read["errors/measured/offset_m"][0]) == n_control
+    # independent physics in the stored numbers: the axle loads carry the weight
+    loads = read["tyres/wheel_load_n/front"][1] + read["tyres/wheel_load_n/rear"][1]
+    np.testing.assert_allclose(loads, PRESETS["concic3"].weight_n, rtol=1e-6)
+
+
+def _column(rrd: Path, entity: str, component: str) -> tuple[np.ndarray, np.ndarray]:
+    times, rows = [], []
+    for chunk in RrdReader(str(rrd)).stream():
+        if chunk.entity_path != entity or chunk.is_static:
+            continue
+        batch = chunk.to_record_batch()
+        names = batch.schema.names
+        if component not in names:
+            continue
+        times.append(batch.column(names.index("sim_time")).cast(pa.int64()).to_numpy())
+        rows.extend(batch.column(names.index(component)).to_pylist())
+    return np.concatenate(times) * 1e-9, np.array(rows, dtype=float).reshape(len(rows), -1)
+
+
+def test_3d_frames_are_decimated_and_match_the_pose(run) -> None:
+    rrd = run.run_dir / "run.rrd"
+    t, translation = _column(rrd, "/world/vehicle", "Transform3D:translation")
+    hz = 50.0
+    assert len(t) == math.floor(DURATION_S * hz + 1e-9) + 1
+    np.testing.assert_allclose(np.diff(t), 1.0 / hz, atol=1e-9)
+    idx = np.round(t / 0.001).astype(int)
+    np.testing.assert_allclose(translation[:, 0], run.signal("x_m")[idx], atol=1e-9)
+    np.testing.assert_allclose(translation[:, 1], run.signal("y_m")[idx], atol=1e-9)
+    _, quat = _column(rrd, "/world/vehicle", "Transform3D:quaternion")
+    yaw = 2.0 * np.arctan2(quat[:, 2], quat[:, 3])
+    diff = np.remainder(yaw - run.signal("yaw_rad")[idx] + np.pi, 2 * np.pi) - np.pi
+    np.testing.assert_allclose(diff, 0.0, atol=1e-6)
+
+
+def test_static_data_names_version_revision_and_resolved_scenario(run) -> None:
+    rrd = run.run_dir / "run.rrd"
+    text = read_static_text(rrd, "meta/scenario")
+    toml_text = re.search(r"```toml\n(.*)```", text, re.S).group(1)
+    again = scenario_from_mapping(tomllib.loads(toml_text), "from the recording")
+    assert again.to_dict() == run.scenario.to_dict()
+    provenance = json.loads(read_static_text(rrd, "meta/provenance"))
+    assert provenance["concic_version"] == run.summary["concic_version"]
+    assert provenance["git_revision"] == run.summary["git_revision"]
+    vehicle = json.loads(read_static_text(rrd, "meta/vehicle"))
+    assert vehicle["mass_kg"] == PRESETS["concic3"].mass_kg
+    assert RrdReader(str(rrd)).blueprints(), "the recording carries its default layout"
+
+
+def test_channels_of_one_entity_must_share_their_times(tmp_path: Path) -> None:
+    rec = RunRecorder(tmp_path / "r.rrd", recording_name="x")
+    t = np.arange(5) * 0.1
+    with pytest.raises(ValueError, match="one time base"):
+        rec.send_series({"a/x": (t, t), "a/y": (t[:3], t[:3])})
+    rec.close()
+
+
+@pytest.mark.skipif(not plant_available("mujoco"), reason="no MuJoCo plant in this install")
+def test_mujoco_geometry_agrees_with_the_vehicle() -> None:
+    from concic.plants import make_plant
+    from concic.recording import geometry_from_mujoco
+
+    vehicle = PRESETS["concic3"]
+    plant = make_plant("mujoco", vehicle, 0.001)
+    geo = geometry_from_mujoco(plant.physics.model.ptr, vehicle)
+    assert geo is not None
+    assert geo.roll_axis_height_m == pytest.approx(vehicle.cg_height_m - vehicle.roll_arm_m)
+    for part, spec in zip(geo.wheels, vehicle.wheels(), strict=True):
+        assert part.name == spec.name
+        assert part.radius_m == pytest.approx(spec.radius_m)
+        # x, y are the steering or swivel axis; a caster's wheel trails it
+        assert (part.x_m, part.y_m) == pytest.approx((spec.x_m, spec.y_m), abs=1e-9)
+        assert part.trail_m == pytest.approx(vehicle.caster_trail_m if spec.caster else 0.0)
