@@ -84,10 +84,12 @@ def test_reset_puts_the_vehicle_at_the_pose_and_speed(plants):
 def test_static_loads_balance_the_weight(plants, name):
     """Sum of normal loads = M g; their moments about the CG vanish (statics)."""
     p, v = plants[name], PRESETS[name]
-    p.reset(Pose2D(), 0.0)
+    at_reset = p.reset(Pose2D(2.0, 1.0, 2.5), 0.0)
     cmd = WheelSpeedCommand(0.0, 0.0) if name == "diffdrive" else SteerCommand(speed_mps=0.0)
     s = p.step(cmd, 500)
     loads = np.array(s.wheel_load_n)
+    # reset starts in the settled posture, whatever the heading: no transient in the loads
+    np.testing.assert_allclose(at_reset.wheel_load_n, loads, atol=1e-3 * v.weight_n)
     assert loads.sum() == pytest.approx(v.weight_n, rel=1e-3)
     assert np.all(loads > 0.0)
     x = np.array([w.x_m - (v.caster_trail_m if w.caster else 0.0) for w in v.wheels()])

@@ -517,7 +517,11 @@ class MujocoPlant:
         mujoco.mj_resetDataKeyframe(m, d, m.key("home").id)
         speed = float(speed_mps)
         named.qpos["base"][0:2] = pose.x_m, pose.y_m
-        named.qpos["base"][3:7] = _yaw_quat(pose.yaw_rad)
+        # turn the settled posture (it keeps its static pitch and roll) to the pose's heading
+        settled = named.qpos["base"][3:7].copy()
+        turned = np.zeros(4)
+        mujoco.mju_mulQuat(turned, _yaw_quat(pose.yaw_rad), settled)
+        named.qpos["base"][3:7] = turned
         named.qvel["base"][0:2] = speed * math.cos(pose.yaw_rad), speed * math.sin(pose.yaw_rad)
         for wd in self.designs:
             named.qvel[wd.parts.spin_joint] = speed / wd.spec.radius_m
