@@ -347,3 +347,61 @@ def test_python_control_linearize_agrees(roll):
     lin4 = control.linearize(sys4, x4, u4)
     a3, _ = lin.linear3(v, speed)
     assert_allclose(lin4.A[np.ix_(LAT3, LAT3)], a3, rtol=1e-4, atol=1e-6 * _scale(a3))
+
+
+def _skid_state(n, speed=2.0):
+    x = np.zeros(n)
+    x[nl.I_VU] = speed
+    x[nl.I_VW] = 0.3
+    x[nl.I_OMEGA] = -0.5
+    return x
+
+
+def test_friction_limit_option_bicycle():
+    """|F_y| <= mu N in a skid, consistent with the loads and Newton along U."""
+    v = PRESETS["concic3"]
+    sat = nl.BicycleParams(v, tyre=nl.TyreOptions(saturate_lateral=True))
+    lin_tyre = nl.BicycleParams(v)
+    x = _skid_state(8)
+    u = np.array([0.6, -0.4, 30.0, 30.0, 0.0, 0.0])
+    out = nl.bicycle3_outputs(0.0, x, u, sat)
+    loads, forces, slips = (
+        np.array(out[k]) for k in ("wheel_load_n", "lateral_force_n", "slip_angle_rad")
+    )
+    mu = v.tyre_friction_coefficient
+    stiff = np.array([v.cornering_stiffness_front_n_per_rad, v.cornering_stiffness_rear_n_per_rad])
+    assert np.all(np.abs(stiff * slips) > mu * loads)  # the linear tyres would exceed friction
+    assert_allclose(np.abs(forces), mu * loads, rtol=1e-12)
+    assert np.all(np.sign(forces) == np.sign(slips))
+    # Newton along U with these forces, and the loads (4.12)-(4.13) at that a_u.
+    dx = nl.bicycle3(0.0, x, u, sat)
+    a_u = dx[nl.I_VU] - x[nl.I_VW] * x[nl.I_OMEGA]
+    deltas = np.array(u[:2])
+    roll = np.tanh(np.array(out["wheel_speed_radps"]) * v.wheel_radius_m / 0.01)
+    fx = u[2:4] - v.rolling_resistance * loads * roll
+    f_u = np.sum(fx * np.cos(deltas) - forces * np.sin(deltas))
+    assert v.mass_kg * a_u == pytest.approx(f_u, rel=1e-9)
+    k = v.mass_kg * v.cg_height_m / v.wheelbase_m
+    assert loads[0] == pytest.approx(v.weight_n * v.cg_to_rear_m / v.wheelbase_m - k * a_u)
+    # In the linear range the option changes nothing.
+    x_small = np.zeros(8)
+    x_small[nl.I_VU] = 1.0
+    u_small = np.array([0.02, 0.0, 5.0, 5.0, 0.0, 0.0])
+    assert_allclose(
+        nl.bicycle3(0.0, x_small, u_small, sat), nl.bicycle3(0.0, x_small, u_small, lin_tyre)
+    )
+
+
+def test_friction_limit_option_four_wheel():
+    v = PRESETS["car_us"]
+    p = nl.FourWheelParams(v, wheel_inertia=False, tyre=nl.TyreOptions(saturate_lateral=True))
+    n = len(nl.four_wheel_state_names(p))
+    x = _skid_state(n, speed=15.0)
+    x[nl.I_VW] = 3.0
+    u = np.array([0.4, 0.0, 100.0, 100.0, 0.0, 0.0])
+    out = nl.four_wheel_outputs(0.0, x, u, p)
+    loads, forces = np.array(out["wheel_load_n"]), np.array(out["lateral_force_n"])
+    mu = v.tyre_friction_coefficient
+    assert np.all(np.abs(forces) <= mu * loads * (1 + 1e-12))
+    assert np.any(np.isclose(np.abs(forces), mu * loads, rtol=1e-12))
+    assert sum(loads) == pytest.approx(v.weight_n)

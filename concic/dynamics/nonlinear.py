@@ -67,6 +67,9 @@ class TyreOptions:
     # kappa = (r omega - v_long) / sqrt(v_long^2 + v_eps^2); C_x = ratio * C_wheel.
     longitudinal_stiffness_ratio: float = 1.0
     longitudinal_slip_speed_mps: float = 0.1  # v_eps: keeps kappa finite at standstill
+    # Optional friction limit |F_y| <= mu N (mu = Vehicle.tyre_friction_coefficient);
+    # never the default for validation (equations.md): the thesis's tyres are linear.
+    saturate_lateral: bool = False
 
 
 @dataclass(frozen=True)
@@ -134,6 +137,17 @@ def _bicycle_eval(x, u, p: BicycleParams, roll: bool):
     a_u = fu0 / (m - dfu_da)
     n_f = max(n_f0 - k_load * a_u, 0.0)
     n_r = max(n_r0 + k_load * a_u, 0.0)
+    if tyre.saturate_lateral:
+        a_u, (n_f, n_r), (fy_f, fy_r) = _friction_limited(
+            m,
+            f_r,
+            v.tyre_friction_coefficient,
+            [
+                (cf, sf, ft_f, fy_f, roll_f, n_f0, -k_load),
+                (cr, sr, ft_r, fy_r, roll_r, n_r0, k_load),
+            ],
+            a_u,
+        )
     fx_f = ft_f - f_r * n_f * roll_f
     fx_r = ft_r - f_r * n_r * roll_r
 
@@ -177,6 +191,39 @@ def _bicycle_eval(x, u, p: BicycleParams, roll: bool):
         "lateral_force_n": (fy_f, fy_r),
     }
     return np.array(dx), aux
+
+
+def _friction_limited(m, f_r, mu, wheels, a_u):
+    """Forward acceleration, loads and side forces with ``|F_y,i| <= mu N_i``.
+
+    ``wheels``: per wheel ``(cos d, sin d, drive force, linear side force, rolling sign,
+    N0, dN/da_u)``. For a fixed set of saturated tyres the forward force is affine
+    in a_u (loads are, and a saturated tyre's force is ``+/- mu N``), so each pass
+    solves it exactly; the set is updated until it no longer changes.
+    """
+    for _ in range(8):
+        loads = [max(n0 + n1 * a_u, 0.0) for *_, n0, n1 in wheels]
+        c0 = c1 = 0.0
+        for (cd, sd, fxd, fy, rs, n0, n1), load in zip(wheels, loads, strict=True):
+            c0 += (fxd - f_r * n0 * rs) * cd
+            c1 -= f_r * n1 * rs * cd
+            if abs(fy) > mu * load:
+                sign = math.copysign(mu, fy)
+                c0 -= sign * n0 * sd
+                c1 -= sign * n1 * sd
+            else:
+                c0 -= fy * sd
+        a_new = c0 / (m - c1)
+        done = abs(a_new - a_u) <= 1e-12 * (1.0 + abs(a_u))
+        a_u = a_new
+        if done:
+            break
+    loads = [max(n0 + n1 * a_u, 0.0) for *_, n0, n1 in wheels]
+    side = [
+        math.copysign(min(abs(w[3]), mu * load), w[3])
+        for w, load in zip(wheels, loads, strict=True)
+    ]
+    return a_u, loads, side
 
 
 def bicycle3(t: float, x, u, params: BicycleParams) -> np.ndarray:
@@ -338,6 +385,10 @@ def _four_wheel_eval(x, u, p: FourWheelParams):
     dfu_da = -f_r * np.sum(n1 * roll_sign * cd)
     a_u = fu0 / (m - dfu_da)
     load = np.maximum(n0 + n1 * a_u, 0.0)
+    if tyre.saturate_lateral:
+        wheels = list(zip(cd, sd, fx_drive, fy, roll_sign, n0, n1, strict=True))
+        a_u, load_l, fy_l = _friction_limited(m, f_r, v.tyre_friction_coefficient, wheels, a_u)
+        load, fy = np.array(load_l), np.array(fy_l)
     fx = fx_drive - f_r * load * roll_sign
     fu_i = fx * cd - fy * sd
     fw_i = fx * sd + fy * cd
