@@ -22,7 +22,8 @@ Tyre model, shared by all models (documented assumptions):
   ``delta - atan2(V_w + x Omega, V_u - y Omega)`` whenever the wheel rolls
   forward faster than ``v_floor``, and zero for a wheel at rest (no side force
   on a parked vehicle). Forward driving only.
-* Lateral force ``F_y = C beta`` (4.7)-(4.8), (4.30)-(4.31), linear.
+* Lateral force ``F_y = C beta`` (4.7)-(4.8), (4.30)-(4.31), linear; the
+  option ``TyreOptions.saturate_lateral`` caps it at ``mu N`` (off by default).
 * Rolling resistance ``F_R = f_r N`` (4.11) along the wheel heading, opposing
   the rolling velocity through a smooth sign ``tanh(v_long / v_roll)``.
 * Loads: static split plus longitudinal load transfer (4.12)-(4.13). The
