@@ -48,6 +48,7 @@ from concic.errors import InputError, SimulationError
 from concic.sim import tyres as ty
 from concic.sim.model import compile_model, max_drive_torque_nm
 from concic.types import (
+    BODY_SIGNALS,
     Command,
     Pose2D,
     SteerCommand,
@@ -119,7 +120,7 @@ Z_INT_SPEED, Z_INT_WL, Z_INT_WR = range(3)
 N_Z = 3
 STATUS_OK, STATUS_WARNING, STATUS_NONFINITE, STATUS_SPEED, STATUS_ROLL, STATUS_TIPPED = range(6)
 TIP_COS = 0.5  # base z axis more than 60 degrees from vertical: the vehicle tipped over
-N_BODY_SIGNALS = 11
+N_BODY_SIGNALS = len(BODY_SIGNALS)  # _body_signals writes them in this order
 
 
 # mjData's leading fields up to ``warning`` (mujoco/include/mujoco/mjdata.h), to locate the
@@ -654,19 +655,6 @@ class MujocoPlant:
         row = np.empty(N_BODY_SIGNALS)
         d = self.data
         _body_signals(self._btab, d.qpos, d.qvel, d.sensordata, row)
-        names = (
-            "x_m",
-            "y_m",
-            "yaw_rad",
-            "forward_speed_mps",
-            "lateral_speed_mps",
-            "yaw_rate_radps",
-            "roll_rad",
-            "roll_rate_radps",
-            "front_steer_rad",
-            "rear_steer_rad",
-            "lateral_accel_mps2",
-        )
         spin = tuple(float(d.qvel[i]) for i in self._itab[:, ty.I_SPIN_DOF])
         w = self._wout
         return VehicleState(
@@ -676,7 +664,7 @@ class MujocoPlant:
             wheel_load_n=tuple(float(x) for x in w[:, ty.O_LOAD]),
             slip_angle_rad=tuple(float(x) for x in w[:, ty.O_SLIP]),
             lateral_force_n=tuple(float(x) for x in w[:, ty.O_FY]),
-            **{k: float(x) for k, x in zip(names, row, strict=True)},
+            **{k: float(x) for k, x in zip(BODY_SIGNALS, row, strict=True)},
         )
 
 
