@@ -166,7 +166,8 @@ def apply_tyre_forces(
         if hn < 1e-9:  # wheel lying flat: no rolling direction
             for j in range(6):
                 xfrc[wb, j] = 0.0
-            wout[i, O_LOAD] = 0.0
+            for j in range(N_OCOLS):
+                wout[i, j] = 0.0
             continue
         hx /= hn
         hy /= hn
