@@ -291,3 +291,30 @@ def test_four_wheel_reports_every_contact():
     s = plant.reset(Pose2D(), 1.0)
     assert s.wheel_names == tuple(w.name for w in v.wheels())
     assert sum(s.wheel_load_n) == pytest.approx(v.weight_n)
+
+
+@pytest.mark.parametrize("name", ["concic3", "car_us"])
+def test_model_hierarchy_agrees_in_gentle_driving(name):
+    """Wheel inertia matters little at low accelerations (thesis 4.2), and the bicycle
+    is accurate when V >> d Omega: over a gentle weave the three models' paths agree
+    to 1e-3 of the distance driven."""
+    v = PRESETS[name]
+    speed = v.nominal_speed_mps
+    paths = []
+    for kind, opts in (
+        ("nonlinear4w", {}),
+        ("nonlinear4w", {"wheel_inertia": False}),
+        ("nonlinear3", {}),
+    ):
+        plant = make_plant(kind, v, 0.01, **opts)
+        plant.reset(Pose2D(), speed)
+        xy = []
+        for k in range(60):
+            cmd = SteerCommand(front_steer_rad=0.05 * math.sin(0.2 * k), speed_mps=speed)
+            s = plant.step(cmd, 5)
+            xy.append((s.x_m, s.y_m))
+        paths.append(np.array(xy))
+    distance = 3.0 * speed
+    assert np.max(np.abs(paths[1][:, 1])) > 0.01 * distance  # it did weave
+    for other in paths[1:]:
+        assert np.max(np.hypot(*(paths[0] - other).T)) < 1e-3 * distance
