@@ -83,6 +83,7 @@ class RecordingSummary:
     size_bytes: int
     temporal: dict[str, EntitySummary]
     static: dict[str, set[str]]
+    channels: dict[str, list[str]]
     provenance: dict | None
     run_summary: dict | None
 
@@ -104,6 +105,7 @@ def describe(rrd: str | Path) -> RecordingSummary:
     rrd = Path(rrd)
     temporal: dict[str, EntitySummary] = {}
     static: dict[str, set[str]] = {}
+    channels: dict[str, list[str]] = {}
     for chunk in RrdReader(str(rrd)).stream():
         entity = chunk.entity_path
         if entity.startswith("/__"):
@@ -111,7 +113,11 @@ def describe(rrd: str | Path) -> RecordingSummary:
         batch = chunk.to_record_batch()
         comps = {n for n in batch.schema.names if ":" in n}
         if chunk.is_static:
-            static.setdefault(entity, set()).update(comps)
+            if "SeriesLines:names" in batch.schema.names:
+                names = batch.column(batch.schema.names.index("SeriesLines:names"))
+                channels[entity] = names[0].as_py()
+            else:
+                static.setdefault(entity, set()).update(comps)
             continue
         if TIMELINE not in batch.schema.names:
             continue
@@ -142,6 +148,7 @@ def describe(rrd: str | Path) -> RecordingSummary:
         size_bytes=rrd.stat().st_size,
         temporal=temporal,
         static=static,
+        channels=channels,
         provenance=provenance,
         run_summary=run_summary,
     )
@@ -165,20 +172,19 @@ def format_summary(desc: RecordingSummary) -> str:
     span = desc.time_range_s
     if span is not None:
         lines.append(f"  {TIMELINE}: {span[0]:.3f} .. {span[1]:.3f} s")
-    groups: dict[str, list[tuple[str, EntitySummary]]] = {}
+    others: dict[str, list[EntitySummary]] = {}
     for entity, item in sorted(desc.temporal.items()):
-        parts = entity.strip("/").split("/")
-        group = "/".join(parts[:2]) if parts[0] == SERIES_ROOT else parts[0]
-        groups.setdefault(group, []).append((entity, item))
-    for group, items in groups.items():
-        rows = sorted({i.rows for _, i in items})
-        row_text = "/".join(str(r) for r in rows)
-        if group.startswith(SERIES_ROOT + "/"):
-            names = ", ".join(e.strip("/").split("/", 2)[2] for e, _ in items)
-            lines.append(f"  {group}: {len(items)} scalar series ({row_text} rows): {names}")
+        name = entity.strip("/")
+        if name.startswith(SERIES_ROOT + "/"):
+            channels = desc.channels.get(entity)
+            what = ", ".join(channels) if channels else ", ".join(sorted(item.components))
+            lines.append(f"  {name} ({item.rows} rows): {what}")
         else:
-            comps = sorted({c.split(":")[0] for _, i in items for c in i.components})
-            lines.append(f"  {group}: {len(items)} entities ({row_text} rows; {', '.join(comps)})")
+            others.setdefault(name.split("/")[0], []).append(item)
+    for group, items in others.items():
+        rows = "/".join(str(r) for r in sorted({i.rows for i in items}))
+        comps = sorted({c.split(":")[0] for i in items for c in i.components})
+        lines.append(f"  {group}: {len(items)} entities ({rows} rows; {', '.join(comps)})")
     if desc.static:
         lines.append(f"  static: {', '.join(sorted(e.strip('/') for e in desc.static))}")
     return "\n".join(lines)

@@ -14,8 +14,9 @@ from pathlib import Path
 from concic.commands.run import add_run_options
 
 DEMO_SCENARIO = "concic3_demo.toml"
-# most faithful first: MuJoCo, then the analytical models from richest to simplest
-PLANT_PREFERENCE = ("mujoco", "nonlinear4w", "nonlinear3", "nonlinear2", "kinematic")
+# MuJoCo first; then the 3-DOF model the thesis simulated (real-time factor ~10), before
+# the four-wheel model (as rich, but stiff spin states make it run about real time)
+PLANT_PREFERENCE = ("mujoco", "nonlinear3", "nonlinear4w", "nonlinear2", "kinematic")
 
 
 def scenarios_dir() -> Path:
