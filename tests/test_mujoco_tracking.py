@@ -42,7 +42,7 @@ def test_lqr_holds_a_3_m_circle_within_2_cm(plant, record_property):
     assert trace.stop_reason == "duration"
     steady = trace.time_s >= 8.0
     worst = float(np.max(np.abs(trace.offset_m[steady])))
-    record_property("circle_steady_max_offset_m", worst)
+    record_property("circle_steady_max_offset_m", float(worst))
     print(f"\nMuJoCo, LQR on a 3 m circle at 1 m/s: steady max |e_d| = {worst * 1000:.1f} mm")
     assert worst < 0.02
     # it is the trim that holds it there, not luck: the speed is held and it turns at V kappa
@@ -83,8 +83,8 @@ def test_lane_change_max_offset_within_the_linear_prediction(plant, controller, 
     trace = _run(plant, controller(), LANE, 20.0)
     assert trace.stop_reason == "path_end"
     worst = float(np.max(np.abs(trace.offset_m)))
-    record_property("lane_change_max_offset_m", worst)
-    record_property("lane_change_linear_prediction_m", predicted)
+    record_property("lane_change_max_offset_m", float(worst))
+    record_property("lane_change_linear_prediction_m", float(predicted))
     print(
         f"\nMuJoCo, {controller.name} through a 1 m lane change over 5 m at 1 m/s: "
         f"max |e_d| = {worst * 1000:.1f} mm (linear model {predicted * 1000:.1f} mm)"
