@@ -232,6 +232,7 @@ class RunResult:
     path_closed: bool
     travelled_m: float
     wall_time_s: float
+    steps_per_control: int = 1  # physics steps per control step (the plant's)
     summary: dict[str, Any] = field(default_factory=dict)
     run_dir: Path | None = None
 
@@ -240,14 +241,26 @@ class RunResult:
 
     def series(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         """What the recording holds under ``series/``: ``{entity: (time_s, values)}``."""
+        m = len(self.control_time_s)
+        n_sub = self.steps_per_control
+        at_control = np.arange(m) * n_sub  # the physics row of each control instant
+        held = np.minimum(at_control + 1, len(self.time_s) - 1)  # first row of each hold
         return series_columns(
             self.time_s,
             self.control_time_s,
             self.signals,
             self.signal_names,
-            errors=(self.s_m, self.offset_m, self.heading_error_rad, self.curvature_per_m),
-            commands=(self.front_steer_cmd_rad, self.rear_steer_cmd_rad, self.speed_cmd_mps),
-            measured=(self.measured_offset_m, self.measured_heading_error_rad, self.speed_ref_mps),
+            errors=(self.offset_m, self.heading_error_rad),
+            control=(
+                self.measured_offset_m,
+                self.measured_heading_error_rad,
+                self.speed_ref_mps,
+                self.front_steer_cmd_rad[held],
+                self.rear_steer_cmd_rad[held],
+                self.speed_cmd_mps[held],
+                self.s_m[at_control],
+                self.curvature_per_m[at_control],
+            ),
         )
 
 
@@ -275,27 +288,28 @@ def series_columns(
     names: Sequence[str],
     *,
     errors: tuple[np.ndarray, ...],
-    commands: tuple[np.ndarray, ...],
-    measured: tuple[np.ndarray, ...],
+    control: tuple[np.ndarray, ...],
 ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """The recording's series: physics-rate ones at ``t``, control-rate ones at ``tc``.
 
     Keys are ``<entity>/<channel>``; the channels of one entity share one time
     base, so the recorder sends each entity as one row of scalars per time.
+    What changes only at control instants (commands, held between them; the
+    measured errors; the path point) is recorded at the control rate: the same
+    information in a tenth of the rows.
     """
-    s_m, offset, heading, kappa = errors
-    front_cmd, rear_cmd, speed_cmd = commands
-    meas_off, meas_head, v_ref = measured
+    offset, heading = errors
+    meas_off, meas_head, v_ref, front_cmd, rear_cmd, speed_cmd, s_m, kappa = control
     out = {
         "errors/offset_m": (t, offset),
         "errors/heading_error_rad": (t, heading),
         "errors/measured/offset_m": (tc, meas_off),
         "errors/measured/heading_error_rad": (tc, meas_head),
-        "path/s_m": (t, s_m),
-        "path/curvature_per_m": (t, kappa),
-        "steering/command/front_rad": (t, front_cmd),
-        "steering/command/rear_rad": (t, rear_cmd),
-        "speed/command/speed_mps": (t, speed_cmd),
+        "path/s_m": (tc, s_m),
+        "path/curvature_per_m": (tc, kappa),
+        "steering/command/front_rad": (tc, front_cmd),
+        "steering/command/rear_rad": (tc, rear_cmd),
+        "speed/command/speed_mps": (tc, speed_cmd),
         "speed/reference/speed_mps": (tc, v_ref),
     }
     for i, name in enumerate(names):
@@ -459,14 +473,20 @@ class _RunBuffers:
         self.filled = upto
 
     def columns(self, sl: slice, cs: slice) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        at_control = np.arange(cs.start, cs.stop) * self.n_sub
+        held = at_control + 1
         return series_columns(
             self.time[sl],
             self.c_time[cs],
             self.signals[sl],
             self.names,
-            errors=tuple(self.errors[sl, j] for j in range(4)),
-            commands=tuple(self.cmd[sl, j] for j in range(3)),
-            measured=tuple(self.c_measured[cs, j] for j in range(3)),
+            errors=(self.errors[sl, 1], self.errors[sl, 2]),
+            control=(
+                *(self.c_measured[cs, j] for j in range(3)),
+                *(self.cmd[held, j] for j in range(3)),
+                self.errors[at_control, 0],
+                self.errors[at_control, 3],
+            ),
         )
 
 
@@ -477,6 +497,7 @@ def simulate(
     progress: bool = False,
     plant: Any = None,
     on_control_step: Callable[[float], None] | None = None,
+    revision: str | bool | None = False,
 ) -> RunResult:
     """Run the scenario on ``concic.closed_loop.simulate`` with the scenario's hooks.
 
@@ -642,8 +663,9 @@ def simulate(
         path_closed=path.closed,
         travelled_m=travelled,
         wall_time_s=wall,
+        steps_per_control=n_sub,
     )
-    result.summary = summarize(result)
+    result.summary = summarize(result, revision)
     return result
 
 
@@ -671,8 +693,11 @@ def settling_time_s(t: np.ndarray, e: np.ndarray, band: float = SETTLE_BAND_M) -
     return float(t[last + 1])
 
 
-def summarize(result: RunResult) -> dict[str, Any]:
-    """The run's summary (summary.json): status, error metrics, effort, provenance."""
+def summarize(result: RunResult, revision: str | bool | None = False) -> dict[str, Any]:
+    """The run's summary (summary.json): status, error metrics, effort, provenance.
+
+    ``revision`` is the git revision when the caller has it (False: look it up).
+    """
     import concic
 
     t = result.time_s
@@ -711,7 +736,7 @@ def summarize(result: RunResult) -> dict[str, Any]:
         "real_time_factor": sim_time / result.wall_time_s if result.wall_time_s > 0 else None,
         "seed": result.scenario.seed,
         "concic_version": concic.__version__,
-        "git_revision": git_revision(),
+        "git_revision": git_revision() if revision is False else revision,
     }
     return summary
 
@@ -788,6 +813,7 @@ def run_scenario(
     root = Path(out_dir)
     created = [d for d in (root / scenario.name, root) if not d.exists()]
     run_dir = _new_run_dir(root, scenario.name)
+    revision = git_revision()  # once: summary and recording name the same revision
     try:
         resolved = scenario.to_toml()
         (run_dir / "scenario.toml").write_text(resolved)
@@ -801,7 +827,7 @@ def run_scenario(
                 geometry=vehicle_geometry(scenario, plant),
                 record_3d_hz=scenario.simulation.record_3d_hz,
             )
-            _record_static(recorder, scenario, resolved)
+            _record_static(recorder, scenario, resolved, revision)
         try:
             result = simulate(
                 scenario,
@@ -809,6 +835,7 @@ def run_scenario(
                 progress=progress,
                 plant=plant,
                 on_control_step=on_control_step,
+                revision=revision,
             )
         finally:
             if recorder is not None:
@@ -854,7 +881,7 @@ def vehicle_geometry(scenario: Scenario, plant: Any) -> Any:
     return VehicleGeometry.from_vehicle(scenario.vehicle)
 
 
-def _record_static(recorder: Any, scenario: Scenario, resolved: str) -> None:
+def _record_static(recorder: Any, scenario: Scenario, resolved: str, revision: str | None) -> None:
     import json
 
     import concic
@@ -870,7 +897,7 @@ def _record_static(recorder: Any, scenario: Scenario, resolved: str) -> None:
         json.dumps(
             {
                 "concic_version": concic.__version__,
-                "git_revision": git_revision(),
+                "git_revision": revision,
                 "scenario_file": scenario.source,
             },
             indent=2,

@@ -65,7 +65,6 @@ def test_series_cover_what_the_issue_lists(run) -> None:
         "errors/heading_error_rad",
         "steering/front_rad",
         "steering/rear_rad",
-        "steering/command/front_rad",
         "speed/forward_mps",
         "body/roll/roll_rad",
         "tyres/wheel_load_n/front",
@@ -73,7 +72,12 @@ def test_series_cover_what_the_issue_lists(run) -> None:
         "tyres/lateral_force_n/front",
     ):
         assert len(read[name][0]) == n_physics, name
-    assert len(read["errors/measured/offset_m"][0]) == n_control
+    for name in ("errors/measured/offset_m", "steering/command/front_rad", "path/s_m"):
+        assert len(read[name][0]) == n_control, name
+    # a command recorded at its control instant is the one the plant then held
+    t_cmd, front_cmd = read["steering/command/front_rad"]
+    rows = np.round(t_cmd / 0.001).astype(int) + 1
+    np.testing.assert_array_equal(front_cmd, run.front_steer_cmd_rad[rows])
     # independent physics in the stored numbers: the axle loads carry the weight
     loads = read["tyres/wheel_load_n/front"][1] + read["tyres/wheel_load_n/rear"][1]
     np.testing.assert_allclose(loads, PRESETS["concic3"].weight_n, rtol=1e-6)
