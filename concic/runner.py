@@ -42,7 +42,10 @@ from concic.types import (
 
 SETTLE_BAND_M = 0.02
 STATUSES = ("completed", "left_path", "diverged", "interrupted")
-FLUSH_EVERY_S = 5.0  # simulated seconds between recording flushes (send_columns calls)
+# simulated seconds between recording flushes: each send_columns call has a fixed cost, so
+# fewer, larger blocks are cheaper; Ctrl-C and failures still flush everything, only a hard
+# kill loses up to this much of the recording
+FLUSH_EVERY_S = 15.0
 
 
 # --- speed reference -----------------------------------------------------------------

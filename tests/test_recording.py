@@ -18,7 +18,7 @@ from concic.runner import FLUSH_EVERY_S, plant_available, run_scenario
 from concic.scenario import scenario_from_mapping
 from concic.vehicles import PRESETS
 
-DURATION_S = 7.3  # not a whole number of flush periods: the last block is partial
+DURATION_S = 17.3  # not a whole number of flush periods: the last block is partial
 
 
 def scenario(**extra):
