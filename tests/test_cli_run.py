@@ -235,3 +235,39 @@ def test_demo_runs_the_headline_scenario_and_says_how_to_replay(
 def test_demo_falls_back_to_the_best_analytical_plant(monkeypatch) -> None:
     monkeypatch.setattr("concic.runner.plant_available", lambda kind: kind != "mujoco")
     assert demo_cmd.best_plant("mujoco") == "nonlinear3"
+
+
+def test_ctrl_c_mid_run_leaves_a_readable_recording_and_summary(tmp_path: Path) -> None:
+    """A real SIGINT to ``concic run``: exit 130, summary marked interrupted with the time."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    path = write(
+        tmp_path, edited(simulation__duration_s=600.0, path={"shape": "line", "length_m": 900.0})
+    )
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "concic.cli", "run", str(path), "--out", str(out), "--no-figures"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60.0
+        while not list(out.glob("*/*/run.rrd")):
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() < deadline, "the run never started"
+            time.sleep(0.05)
+        time.sleep(1.0)  # well into the run
+        proc.send_signal(signal.SIGINT)
+        _, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, stderr
+    run_dir = one_run_dir(out)
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["status"] == "interrupted"
+    assert "interrupted by the user at t = " in summary["reason"]
+    assert 0.0 < summary["end_time_s"] < 600.0
+    t, offset = read_series(run_dir / "run.rrd")["errors/offset_m"]
+    assert t[-1] == pytest.approx(summary["end_time_s"])
+    assert abs(offset[0]) == pytest.approx(0.1)

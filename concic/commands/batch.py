@@ -80,14 +80,26 @@ def run_batch(
         results = []
         for path, fut in zip(paths, futures, strict=True):
             try:
-                results.append(fut.result())
-            except KeyboardInterrupt:
-                raise
-            except Exception as err:  # a worker that died: report it in the table
-                results.append(
-                    {"scenario": path, "status": "failed", "reason": f"{type(err).__name__}: {err}"}
-                )
+                try:
+                    summary = fut.result()
+                except KeyboardInterrupt:
+                    # Ctrl-C reached the workers too: each stops, writes its summary marked
+                    # interrupted and returns it; collect them for the table
+                    for other in futures:
+                        other.cancel()
+                    summary = fut.result()
+            except Exception as err:  # a worker that died or never started
+                summary = {"scenario": path, "status": "failed", "reason": _reason(err)}
+            results.append(summary)
     return results
+
+
+def _reason(err: BaseException) -> str:
+    from concurrent.futures import CancelledError
+
+    if isinstance(err, CancelledError):
+        return "not started: interrupted"
+    return f"{type(err).__name__}: {err}"
 
 
 COLUMNS = (
@@ -146,6 +158,6 @@ def _run(args: argparse.Namespace) -> int:
             if s.get("status") not in ("completed", "left_path"):
                 print(f"  {s['scenario']}: {s.get('status')}: {s.get('reason')}", file=sys.stderr)
     bad = [s for s in summaries if s.get("status") not in ("completed", "left_path")]
-    if any(s.get("status") == "interrupted" for s in bad):
+    if any(s.get("status") == "interrupted" or "interrupted" in s.get("reason", "") for s in bad):
         return 130
     return 3 if bad else 0
