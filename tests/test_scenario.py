@@ -254,3 +254,30 @@ def test_shipped_scenario_validates_and_runs_briefly(path: Path) -> None:
     # and it moves forward at about the asked speed (the speed loop settles within 0.3 s)
     v0 = short.initial.speed_mps or result.speed_ref_mps[0]
     assert result.travelled_m == pytest.approx(0.3 * v0, rel=0.25)
+
+
+def _sign_changes(e: np.ndarray, floor_m: float = 1e-3) -> int:
+    s = np.sign(e[np.abs(e) > floor_m])
+    return int(np.sum(s[1:] != s[:-1]))
+
+
+def test_thesis_scenarios_reproduce_the_thesis_findings() -> None:
+    """Section 7.2.3: the nonlinear law beats the proportional one (figure 7.7), and for
+    g > 1.5 the response becomes oscillatory."""
+    scen = ROOT / "scenarios"
+    nonlinear = run_scenario(scen / "fig7_7_nonlinear.toml")
+    proportional = run_scenario(scen / "fig7_7_proportional.toml")
+    for r in (nonlinear, proportional):
+        assert r.scenario.initial.offset_m == 0.2
+        assert r.scenario.initial.heading_error_rad == pytest.approx(math.pi / 8)
+        assert r.scenario.speed.speed_mps == 1.0
+
+    def iae(r) -> float:
+        return float(np.trapezoid(np.abs(r.offset_m), r.time_s))
+
+    assert iae(nonlinear) < iae(proportional)
+    assert nonlinear.summary["overshoot_m"] < proportional.summary["overshoot_m"]
+    hunting = run_scenario(scen / "g_sweep" / "g2.0.toml")
+    assert _sign_changes(hunting.offset_m) >= 2
+    assert hunting.summary["settling_time_2cm_s"] is None
+    assert _sign_changes(nonlinear.offset_m) <= 1
