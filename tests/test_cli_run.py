@@ -145,6 +145,19 @@ def test_batch_runs_in_parallel_and_prints_one_table(tmp_path: Path, capsys) -> 
     assert len(list(out.glob("*/*/run.rrd"))) == 2
 
 
+def test_batch_runs_each_scenario_per_controller(tmp_path: Path, capsys) -> None:
+    a = write(tmp_path, edited(name="a", simulation__duration_s=1.0), "a.toml")
+    out = tmp_path / "out"
+    argv = ["batch", str(a), "--controllers", "nonlinear,proportional", "--jobs", "1"]
+    assert main([*argv, "--out", str(out), "--no-figures", "--json"]) == 0
+    summaries = json.loads(capsys.readouterr().out)
+    assert [s["controller"] for s in summaries] == ["nonlinear", "proportional"]
+    assert len(list(out.glob("a/*/run.rrd"))) == 2
+    assert main([*argv[:3], "nonlinear,telepathy", "--out", str(tmp_path / "no")]) == 2
+    assert "controller.name" in capsys.readouterr().err
+    assert not (tmp_path / "no").exists()
+
+
 def test_batch_refuses_before_running_anything(tmp_path: Path, capsys) -> None:
     good = write(tmp_path, BASE, "good.toml")
     bad = write(tmp_path, edited(plant="warp"), "bad.toml")

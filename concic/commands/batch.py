@@ -27,6 +27,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--plant", metavar="P", help="override every scenario's plant")
     p.add_argument(
+        "--controllers",
+        metavar="C1,C2,...",
+        help="run every scenario once per controller (each from its own defaults)",
+    )
+    p.add_argument(
         "--set",
         dest="overrides",
         action="append",
@@ -40,12 +45,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=_run)
 
 
-def _one(path: str, overrides: list[str], plant: str | None, out: str | None, figures: bool):
+def _one(
+    path: str,
+    controller: str | None,
+    overrides: list[str],
+    plant: str | None,
+    out: str | None,
+    figures: bool,
+):
     """Worker: one run in its own process; returns its summary."""
     from concic.runner import run_scenario
     from concic.scenario import load_scenario
 
-    scenario = load_scenario(path, overrides, plant=plant)
+    scenario = load_scenario(path, overrides, plant=plant, controller=controller)
     result = run_scenario(scenario, out_dir=out or scenario.output_dir, figures=figures)
     summary = dict(result.summary)
     summary["run_dir"] = str(result.run_dir)
@@ -60,25 +72,31 @@ def run_batch(
     plant: str | None = None,
     out: str | None = None,
     figures: bool = True,
+    controllers: list[str] | None = None,
 ) -> list[dict[str, Any]]:
-    """Validate every scenario, then run them in ``jobs`` processes; summaries in input order."""
+    """Validate every run, then run them in ``jobs`` processes; summaries in input order.
+
+    With ``controllers``, every scenario runs once per controller (scenario-major order).
+    """
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
     from concic.errors import InputError
     from concic.scenario import load_scenario
 
-    for path in paths:
-        load_scenario(path, overrides, plant=plant)  # refuse before anything runs
+    runs = [(p, c) for p in paths for c in (controllers or [None])]
+    for path, controller in runs:
+        # refuse before anything runs
+        load_scenario(path, overrides, plant=plant, controller=controller)
     if jobs is not None and jobs < 1:
         raise InputError("--jobs", "N", f"must be an integer >= 1, got {jobs}")
-    jobs = min(jobs or os.cpu_count() or 1, len(paths))
+    jobs = min(jobs or os.cpu_count() or 1, len(runs))
     # spawn, not fork: a forked child would inherit rerun's and MuJoCo's threads
     ctx = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
-        futures = [pool.submit(_one, p, list(overrides), plant, out, figures) for p in paths]
+        futures = [pool.submit(_one, p, c, list(overrides), plant, out, figures) for p, c in runs]
         results = []
-        for path, fut in zip(paths, futures, strict=True):
+        for (path, _), fut in zip(runs, futures, strict=True):
             try:
                 try:
                     summary = fut.result()
@@ -139,6 +157,17 @@ def format_table(summaries: list[dict[str, Any]]) -> str:
     return "\n".join(line.rstrip() for line in lines)
 
 
+def _controller_list(text: str | None) -> list[str] | None:
+    if text is None:
+        return None
+    from concic.errors import InputError
+
+    names = [c.strip() for c in text.split(",")]
+    if not all(names):
+        raise InputError("--controllers", "C1,C2,...", f"empty name in {text!r}")
+    return names
+
+
 def _run(args: argparse.Namespace) -> int:
     summaries = run_batch(
         args.scenarios,
@@ -147,6 +176,7 @@ def _run(args: argparse.Namespace) -> int:
         plant=args.plant,
         out=args.out,
         figures=not args.no_figures,
+        controllers=_controller_list(args.controllers),
     )
     if args.json:
         print(json.dumps(summaries, indent=2, default=str))
@@ -154,7 +184,7 @@ def _run(args: argparse.Namespace) -> int:
         print(format_table(summaries))
         for s in summaries:
             if "run_dir" in s:
-                print(f"  {s['scenario']}: {s['run_dir']}")
+                print(f"  {s['scenario']} ({s['controller']}): {s['run_dir']}")
             if s.get("status") not in ("completed", "left_path"):
                 print(f"  {s['scenario']}: {s.get('status')}: {s.get('reason')}", file=sys.stderr)
     bad = [s for s in summaries if s.get("status") not in ("completed", "left_path")]
