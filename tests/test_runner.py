@@ -287,3 +287,20 @@ def test_effort_and_settling_metrics_against_closed_forms() -> None:
     e = 0.2 * np.exp(-t)
     assert settling_time_s(t, e, 0.02) == pytest.approx(math.log(10.0), abs=1e-3)
     assert settling_time_s(t, 0.2 * np.ones_like(t), 0.02) is None
+
+
+def test_leaving_the_path_stops_the_run_at_the_closed_form_time() -> None:
+    """Zero gains, heading error th_0 on a straight line: e_d = V t sin th_0 exactly."""
+    heading, limit = 0.1, 0.05
+    scenario = make(
+        initial={"heading_error_rad": heading},
+        controller=prop(0.0, 0.0),
+        simulation={"duration_s": 5.0, "max_offset_m": limit},
+    )
+    result = run_scenario(scenario, plant=standin(scenario))
+    assert result.status == "left_path"
+    crossing = limit / (1.0 * math.sin(heading))
+    # the run stops at the first control instant past the crossing
+    assert crossing <= result.end_time_s < crossing + 0.01 + 1e-9
+    np.testing.assert_allclose(result.offset_m, result.time_s * math.sin(heading), atol=1e-9)
+    assert "max_offset_m" in result.reason
