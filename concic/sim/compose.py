@@ -7,11 +7,12 @@ and ``floor.xml`` (floor, light, sky). Each opens on its own in MuJoCo.
 
 A layout is composed from its preset's ``Vehicle.wheels()``, the list the plant and the
 analytical models use: a caster part for a caster, a steer-drive unit for a steered
-wheel, a drive wheel otherwise; a wheel that is not driven gets the ``spin`` class and
-no motor. Each part is read with ``dm_control.mjcf.from_path``, placed (its root at
-``(x, y, r - h')`` in the base frame) through element attributes, and its elements are
-copied under the base with the wheel's name as prefix (``front`` + ``unit`` ->
-``front_unit``), the naming rule ``concic.sim.model.WheelParts`` encodes.
+wheel (the steering half ``steer_unit.xml`` holding a drive wheel), a drive wheel
+otherwise; a wheel that is not driven gets the ``spin`` class and no motor. Each part
+is read with ``dm_control.mjcf.from_path``, placed (its root at ``(x, y, r - h')`` in
+the base frame) through element attributes, and its elements are copied under the base
+with the wheel's name as prefix (``front`` + ``unit`` -> ``front_unit``), the naming
+rule ``concic.sim.model.WheelParts`` encodes.
 
 Why a copy and not ``mjcf`` ``attach``: ``attach`` scopes every name as ``part/name``
 and adds an attachment-frame body per part, so the bodies, joints, actuators and
@@ -118,23 +119,24 @@ def _copy(src, dst_parent, prefix: str, top_class: str, keep_childclass: bool = 
     return new
 
 
-def _wheel_part(w: WheelSpec, v: Vehicle) -> mjcf.RootElement:
-    """The part of one wheel, placed and configured; names still local."""
+def _wheel_parts(w: WheelSpec, v: Vehicle) -> list[tuple[mjcf.RootElement, str | None]]:
+    """The parts of one wheel, placed and configured, each with the (local) name of the
+    part body it hangs in (None: the base); names still local."""
     centre = np.array([w.x_m, w.y_m, w.radius_m - v.cg_height_m])
     if w.caster:
-        part = _part("caster.xml")
-        part.find("body", "fork").pos = centre
-        return part
-    if w.steered is not None:
-        part = _part("steer_unit.xml")
-        part.find("body", "unit").pos = centre
-    else:
-        part = _part("drive_wheel.xml")
-        part.find("body", "wheel").pos = centre
+        caster = _part("caster.xml")
+        caster.find("body", "fork").pos = centre
+        return [(caster, None)]
+    wheel = _part("drive_wheel.xml")
     if not w.driven:
-        part.find("joint", "wheel").dclass = "spin"
-        part.find("actuator", "wheel").remove()
-    return part
+        wheel.find("joint", "wheel").dclass = "spin"
+        wheel.find("actuator", "wheel").remove()
+    if w.steered is None:
+        wheel.find("body", "wheel").pos = centre
+        return [(wheel, None)]
+    unit = _part("steer_unit.xml")
+    unit.find("body", "unit").pos = centre
+    return [(unit, None), (wheel, "unit")]
 
 
 def _body_mass_moment(body, origin: np.ndarray) -> tuple[float, np.ndarray]:
@@ -172,11 +174,12 @@ def compose_vehicle(name: str) -> mjcf.RootElement:
 
     actuators, sensors = [], []
     for w in v.wheels():
-        part = _wheel_part(w, v)
-        for el in part.worldbody.all_children():
-            _copy(el, base, w.name, name, keep_childclass=False)
-        actuators += [(w.name, el) for el in part.actuator.all_children()]
-        sensors += [(w.name, el) for el in part.sensor.all_children()]
+        for part, holder in _wheel_parts(w, v):
+            parent = base if holder is None else root.find("body", _prefixed(w.name, holder))
+            for el in part.worldbody.all_children():
+                _copy(el, parent, w.name, name, keep_childclass=False)
+            actuators += [(w.name, el) for el in part.actuator.all_children()]
+            sensors += [(w.name, el) for el in part.sensor.all_children()]
     sensors += [("", el) for el in chassis.sensor.all_children()]
     actuators.sort(key=lambda pe: _ACTUATOR_ORDER.index(pe[1].tag))
     for prefix, el in actuators:

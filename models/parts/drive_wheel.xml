@@ -1,4 +1,5 @@
-<!-- Fixed driven wheel (hinge about y) on the base, with its motor and load sensor.
+<!-- Driven wheel (hinge about y) with its motor and load sensor: fixed on the base
+     (tricycle aft wheels, diffdrive side wheels) or hung in a steer_unit.
 
      Part names are local; the composer prefixes them with the wheel name
      ("rear_left" -> rear_left_wheel (body, joint, actuator), rear_left_tyre,
