@@ -1,10 +1,17 @@
 """Vehicle -> MjModel: load the layout's MJCF template and write the Vehicle's numbers into it.
 
-The MJCF files under ``models/`` hold the structure (bodies, joints, default
-classes, actuators, sensors, the ``home`` keyframe); this module rewrites every
-mass, inertia, position, size and gain from the ``Vehicle`` dataclass with
-``mujoco.MjSpec``, so the simulation and the analytical models share one
-source of truth. ``models/concic3/README.md`` gives the mapping.
+The MJCF files under ``models/<layout>/`` hold the structure (bodies, joints,
+default classes, actuators, sensors, the ``home`` keyframe); they are composed
+from the shared parts in ``models/parts/`` by ``concic.sim.compose`` (PyMJCF)
+and committed. This module rewrites every mass, inertia, position, size and
+gain from the ``Vehicle`` dataclass with ``mujoco.MjSpec``, so the simulation
+and the analytical models share one source of truth.
+``models/concic3/README.md`` gives the mapping.
+
+Why MjSpec and not PyMJCF for this pass: it runs for every plant, edits the
+template in place and compiles it without an XML round trip, and the contact
+equalisation below needs a compiled model's ``body_invweight0`` between two
+edits, which MjSpec gives by compiling the same spec twice.
 
 Mass split (thesis 4.1-4.4 treat the vehicle as a sprung body rolling about a
 roll axis on an unsprung base): the sprung body carries ``sprung_mass_kg`` with
