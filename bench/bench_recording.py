@@ -10,7 +10,10 @@ it. Wall time covers the whole ``run_scenario`` call
 (recorder set-up, static data, every flush, closing the file) except the
 figures, which are the same either way. Process CPU time (main thread plus
 rerun's encoder threads) is reported too: on a shared machine it is the
-steadier of the two.
+steadier of the two. On a quiet moment of the 2-core CI-class machine the
+recording added about 5 % wall, 5.5 % main-thread CPU and 7.5 % process CPU
+to the 45 s demo run on MuJoCo; with other jobs running the fastest-of-9
+ratio scatters by about +/- 5 % between invocations.
 
 The plant is MuJoCo when this install has it (the case the goal is about:
 the cheapest plant per step, so recording weighs most), else nonlinear3.
@@ -25,7 +28,7 @@ from pathlib import Path
 
 # the headline run as shipped (45 s of figure-eight, 45k physics steps)
 SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "concic3_demo.toml"
-PAIRS = 7
+PAIRS = 9
 GOAL_RATIO = 1.10
 
 
