@@ -41,7 +41,25 @@ def test_a_hand_edit_of_a_generated_file_is_detected(tmp_path):
     edited = tmp_path / "tricycle" / "tricycle.xml"
     edited.write_text(edited.read_text().replace('mass="1.99"', 'mass="2.5"', 1))
     (tmp_path / "diffdrive" / "scene.xml").unlink()
-    assert compose.stale_files(tmp_path) == [edited, tmp_path / "diffdrive" / "scene.xml"]
+    renamed = tmp_path / "concic3" / "concic3.xml"
+    renamed.write_text(renamed.read_text().replace('"caster_left_load"', '"left_load"'))
+    assert compose.stale_files(tmp_path) == [
+        renamed,
+        edited,
+        tmp_path / "diffdrive" / "scene.xml",
+    ]
+
+
+def test_writer_spelling_is_not_drift(tmp_path):
+    """Attribute order, number spelling and comments may change with the XML writer."""
+    compose.write_all(tmp_path)
+    path = tmp_path / "concic3" / "concic3.xml"
+    text = path.read_text().replace('solmix="1e+06"', 'solmix="1000000"')
+    text = text.replace('mass="0.9" diaginertia', "diaginertia", 1)
+    text = text.replace('<inertial pos="0 0 0.06"', '<inertial mass="0.9" pos="0 0 0.06"', 1)
+    path.write_text(text.replace("GENERATED", "generated"))
+    assert path.read_text() != compose.compose_files("concic3")["concic3.xml"]
+    assert compose.stale_files(tmp_path) == []
 
 
 @pytest.mark.parametrize("part", PARTS, ids=lambda p: p.stem)
