@@ -304,3 +304,29 @@ def test_leaving_the_path_stops_the_run_at_the_closed_form_time() -> None:
     assert crossing <= result.end_time_s < crossing + 0.01 + 1e-9
     np.testing.assert_allclose(result.offset_m, result.time_s * math.sin(heading), atol=1e-9)
     assert "max_offset_m" in result.reason
+
+
+def test_steady_side_wind_is_balanced_by_the_tyres() -> None:
+    """A steady side force F acting `arm` ahead of the CG, straight path, closed loop: once
+    settled the axle forces balance it, F_f cos(delta) + F_r + F = 0 and
+    a F_f cos(delta) - b F_r + arm F = 0 (no yaw acceleration)."""
+    force, arm = 80.0, 0.2
+    scenario = make(
+        plant="nonlinear2",
+        vehicle={"preset": "concic3"},
+        controller=prop(1.0, 1.2),
+        disturbances={"side_wind_n": force, "side_wind_arm_m": arm},
+        simulation={"duration_s": 20.0},
+    )
+    result = run_scenario(scenario)
+    v = scenario.vehicle
+    f_f = result.signal("lateral_force_n/front")[-1]
+    f_r = result.signal("lateral_force_n/rear")[-1]
+    c = math.cos(result.signal("front_steer_rad")[-1])
+    assert abs(result.signal("yaw_rate_radps")[-1]) < 1e-5
+    assert f_f * c + f_r + force == pytest.approx(0.0, abs=0.01 * force)
+    assert v.cg_to_front_m * f_f * c - v.cg_to_rear_m * f_r + arm * force == pytest.approx(
+        0.0, abs=0.01 * force * v.wheelbase_m
+    )
+    # and the wind pushed the vehicle to the left of the path before the loop caught it
+    assert np.max(result.offset_m) > 0.0
