@@ -330,3 +330,19 @@ def test_steady_side_wind_is_balanced_by_the_tyres() -> None:
     )
     # and the wind pushed the vehicle to the left of the path before the loop caught it
     assert np.max(result.offset_m) > 0.0
+
+
+def test_speed_profile_along_distance_follows_its_closed_form() -> None:
+    """v(s) = 0.5 + 0.1 s (m/s) on the stand-in (speed held exactly): ds/dt = v(s) gives
+    s(t) = 5 (exp(0.1 t) - 1)."""
+    scenario = make(
+        speed={"mode": "profile", "along": "distance", "points": [[0.0, 0.5], [10.0, 1.5]]},
+        simulation={"duration_s": 8.0, "physics_dt_s": 0.001, "control_dt_s": 0.01},
+    )
+    result = run_scenario(scenario, plant=standin(scenario))
+    for t in (2.0, 5.0, 8.0):
+        i = round(t / 0.001)
+        assert result.s_m[i] == pytest.approx(5.0 * (math.exp(0.1 * t) - 1.0), rel=0.01)
+    np.testing.assert_allclose(
+        result.speed_ref_mps, 0.5 + 0.1 * result.s_m[::10][: len(result.speed_ref_mps)], atol=1e-9
+    )
