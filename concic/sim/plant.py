@@ -12,7 +12,7 @@ Commands, as in ``concic.plants.analytic``:
 
 * ``SteerCommand``: steering angles clipped to +/- ``max_steer_rad`` go to
   position actuators behind MuJoCo's exact first-order filter with the
-  vehicle's ``steer_lag_s`` (the steering servo adds about 5 ms); an axle the
+  vehicle's ``steer_lag_s`` (the steering servo adds about 2 ms); an axle the
   layout does not steer ignores its command. ``speed_mps`` feeds a PI speed
   loop on V_u (rolling-resistance feed-forward, force limited to mu M g,
   shared equally by the driven wheels as drive torque); ``drive_torque_nm``
