@@ -264,7 +264,13 @@ class RunResult:
                 self.s_m[at_control],
                 self.curvature_per_m[at_control],
             ),
+            wheel_commands=self.wheel_speed_cmd_radps if self._wheel_commanded() else None,
         )
+
+    def _wheel_commanded(self) -> bool:
+        from concic.vehicles import Layout
+
+        return self.scenario.vehicle.layout is Layout.DIFFDRIVE
 
 
 # plant signal -> series name; the parent path is the recording entity (one row of scalars
@@ -292,6 +298,7 @@ def series_columns(
     *,
     errors: tuple[np.ndarray, ...],
     control: tuple[np.ndarray, ...],
+    wheel_commands: np.ndarray | None = None,
 ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """The recording's series: physics-rate ones at ``t``, control-rate ones at ``tc``.
 
@@ -315,6 +322,9 @@ def series_columns(
         "speed/command/speed_mps": (tc, speed_cmd),
         "speed/reference/speed_mps": (tc, v_ref),
     }
+    if wheel_commands is not None:  # differential drive steers by its wheel speeds
+        out["steering/wheel_command/left_radps"] = (tc, wheel_commands[:, 0])
+        out["steering/wheel_command/right_radps"] = (tc, wheel_commands[:, 1])
     for i, name in enumerate(names):
         # per-wheel channels are "<signal>/<wheel>": one entity per signal, a channel per wheel
         key = _SIGNAL_SERIES.get(name, f"tyres/{name}" if "/" in name else f"body/other/{name}")
@@ -441,7 +451,10 @@ class _Progress:
 class _RunBuffers:
     """Preallocated arrays of a run, filled block by block from the closed loop's hooks."""
 
-    def __init__(self, n_ctrl: int, n_sub: int, names: tuple[str, ...], dt: float) -> None:
+    def __init__(
+        self, n_ctrl: int, n_sub: int, names: tuple[str, ...], dt: float, wheel_commanded: bool
+    ) -> None:
+        self.wheel_commanded = wheel_commanded
         n_rows = n_ctrl * n_sub + 1
         self.n_sub = n_sub
         self.names = names
@@ -490,6 +503,7 @@ class _RunBuffers:
                 self.errors[at_control, 0],
                 self.errors[at_control, 3],
             ),
+            wheel_commands=self.c_wheels[cs] if self.wheel_commanded else None,
         )
 
 
@@ -527,7 +541,10 @@ def simulate(
     n_ctrl = math.floor(sim.duration_s / sim.control_dt_s + 1e-9)
     wheel_names = tuple(plant.wheel_names)
     names = signal_names(wheel_names)
-    buf = _RunBuffers(n_ctrl, n_sub, names, plant.physics_dt_s)
+    from concic.vehicles import Layout
+
+    diffdrive = vehicle.layout is Layout.DIFFDRIVE
+    buf = _RunBuffers(n_ctrl, n_sub, names, plant.physics_dt_s, diffdrive)
     sent = [0, 0]  # rows and control instants already sent to the recorder
     last_flush = [0.0]
     bar = _Progress(sim.duration_s, progress)

@@ -150,3 +150,24 @@ def test_mujoco_geometry_agrees_with_the_vehicle() -> None:
         # x, y are the steering or swivel axis; a caster's wheel trails it
         assert (part.x_m, part.y_m) == pytest.approx((spec.x_m, spec.y_m), abs=1e-9)
         assert part.trail_m == pytest.approx(vehicle.caster_trail_m if spec.caster else 0.0)
+
+
+def test_diffdrive_recording_holds_the_wheel_speed_commands(tmp_path: Path) -> None:
+    diff = scenario(
+        plant="kinematic",
+        vehicle={"preset": "diffdrive"},
+        controller={"name": "diffdrive"},
+        simulation={"duration_s": 2.0},
+    )
+    run = run_scenario(diff, out_dir=tmp_path, figures=False)
+    read = read_series(run.run_dir / "run.rrd")
+    assert sorted(read) == sorted(run.series())
+    t, left = read["steering/wheel_command/left_radps"]
+    _, right = read["steering/wheel_command/right_radps"]
+    np.testing.assert_array_equal(left, run.wheel_speed_cmd_radps[:, 0])
+    # the kinematic plant holds the commanded wheel speeds: V = r (w_l + w_r) / 2
+    rows = np.round(t / 0.001).astype(int) + 1
+    v = diff.vehicle
+    np.testing.assert_allclose(
+        run.signal("forward_speed_mps")[rows], 0.5 * v.wheel_radius_m * (left + right), rtol=1e-6
+    )
