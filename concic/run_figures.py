@@ -86,3 +86,68 @@ def write_figures(result: Any, run_dir: Path) -> list[Path]:
     _legend(ax)
     out.append(_save(fig, run_dir / "trajectory.png"))
     return out
+
+
+_STYLES = ("-", ":", "--", "-.")
+
+
+def write_comparison(summaries: list[dict[str, Any]], out_dir: Path) -> list[Path]:
+    """Overlay several runs, as the thesis's figure 7.7 overlays its two laws: offset,
+    orientation error and steering angle against time, and the traces in the plane.
+
+    Each run's series are read back from its ``run.rrd``; runs without one are skipped.
+    """
+    import matplotlib.pyplot as plt
+
+    from concic.recording import read_series
+
+    runs = []
+    for s in summaries:
+        rrd = Path(s.get("run_dir", "")) / "run.rrd"
+        if s.get("run_dir") and rrd.is_file():
+            runs.append((f"{s['scenario']} ({s['controller']})", read_series(rrd)))
+    if not runs:
+        return []
+    out_dir.mkdir(parents=True, exist_ok=True)
+    out = []
+    panels = (
+        ("offset.png", "Offset e_d", "offset e_d (m)", ("errors/offset_m",)),
+        (
+            "orientation_error.png",
+            "Orientation error e_theta",
+            "e_theta (rad)",
+            ("errors/heading_error_rad",),
+        ),
+        ("steering.png", "Steering angle", "steering angle (rad)", ("steering/front_rad",)),
+    )
+    for file_name, title, ylabel, keys in panels:
+        fig, ax = _figure(title, ylabel)
+        for i, (label, series) in enumerate(runs):
+            for key in keys:
+                if key in series:
+                    t, values = series[key]
+                    ax.plot(t, values, _STYLES[i % len(_STYLES)], label=label)
+            rear = series.get("steering/rear_rad")
+            if file_name == "steering.png" and rear is not None and np.any(rear[1] != 0.0):
+                ax.plot(rear[0], rear[1], _STYLES[i % len(_STYLES)], lw=0.8, label=f"{label} rear")
+        ax.axhline(0.0, color="k", lw=0.6)
+        _legend(ax)
+        out.append(_save(fig, out_dir / file_name))
+
+    fig, ax = plt.subplots(figsize=(6.0, 6.0), dpi=110)
+    for i, (label, series) in enumerate(runs):
+        if "body/pose/x_m" in series:
+            ax.plot(
+                series["body/pose/x_m"][1],
+                series["body/pose/y_m"][1],
+                _STYLES[i % len(_STYLES)],
+                label=label,
+            )
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("X (m)")
+    ax.set_ylabel("Y (m)")
+    ax.set_title("Traces (CG)")
+    ax.grid(True, alpha=0.3)
+    _legend(ax)
+    out.append(_save(fig, out_dir / "trajectory.png"))
+    return out

@@ -149,10 +149,13 @@ def test_batch_runs_each_scenario_per_controller(tmp_path: Path, capsys) -> None
     a = write(tmp_path, edited(name="a", simulation__duration_s=1.0), "a.toml")
     out = tmp_path / "out"
     argv = ["batch", str(a), "--controllers", "nonlinear,proportional", "--jobs", "1"]
-    assert main([*argv, "--out", str(out), "--no-figures", "--json"]) == 0
+    assert main([*argv, "--out", str(out), "--json"]) == 0
     summaries = json.loads(capsys.readouterr().out)
     assert [s["controller"] for s in summaries] == ["nonlinear", "proportional"]
     assert len(list(out.glob("a/*/run.rrd"))) == 2
+    # the runs overlaid, as figure 7.7 overlays its two laws
+    for name in ("offset.png", "orientation_error.png", "steering.png", "trajectory.png"):
+        assert len(list(out.glob(f"batch/*/{name}"))) == 1, name
     assert main([*argv[:3], "nonlinear,telepathy", "--out", str(tmp_path / "no")]) == 2
     assert "controller.name" in capsys.readouterr().err
     assert not (tmp_path / "no").exists()

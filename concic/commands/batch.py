@@ -178,10 +178,22 @@ def _run(args: argparse.Namespace) -> int:
         figures=not args.no_figures,
         controllers=_controller_list(args.controllers),
     )
+    comparison = []
+    if not args.no_figures and len(summaries) > 1:
+        import time
+        from pathlib import Path
+
+        from concic.run_figures import write_comparison
+
+        root = Path(args.out or "runs")
+        stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+        comparison = write_comparison(summaries, root / "batch" / stamp)
     if args.json:
         print(json.dumps(summaries, indent=2, default=str))
     else:
         print(format_table(summaries))
+        if comparison:
+            print(f"  comparison figures: {comparison[0].parent}/")
         for s in summaries:
             if "run_dir" in s:
                 print(f"  {s['scenario']} ({s['controller']}): {s['run_dir']}")
