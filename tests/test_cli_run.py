@@ -261,7 +261,13 @@ def test_ctrl_c_mid_run_leaves_a_readable_recording_and_summary(tmp_path: Path) 
     import time
 
     path = write(
-        tmp_path, edited(simulation__duration_s=600.0, path={"shape": "line", "length_m": 900.0})
+        tmp_path,
+        # nonlinear4w simulates ~3 s per wall second: 600 s cannot end before the signal
+        edited(
+            plant="nonlinear4w",
+            simulation__duration_s=600.0,
+            path={"shape": "line", "length_m": 900.0},
+        ),
     )
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "concic.cli", "run", str(path), "--out", str(out), "--no-figures"]
