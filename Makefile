@@ -11,7 +11,7 @@ $(STAMP): pyproject.toml
 
 .PHONY: demo test lint bench
 demo: $(STAMP)
-	$(VENV)/bin/concic characterize --vehicle concic3 --speed 1
+	$(VENV)/bin/concic demo
 
 test: $(STAMP)
 	$(VENV)/bin/ruff check .
