@@ -9,10 +9,16 @@ leaves its recording and a summary marked ``interrupted``.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 from typing import Any
+
+from concic.commands._common import (
+    add_json_option,
+    add_out_option,
+    add_overrides_option,
+    print_json,
+)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -31,16 +37,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="C1,C2,...",
         help="run every scenario once per controller (each from its own defaults)",
     )
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a field in every scenario (repeatable)",
-    )
-    p.add_argument("--out", metavar="DIR", help="output root (default: each scenario's output_dir)")
-    p.add_argument("--json", action="store_true", help="print the summaries as a JSON list")
+    add_overrides_option(p, "override a field in every scenario (repeatable)")
+    add_out_option(p, "output root (default: each scenario's output_dir)")
+    add_json_option(p, "print the summaries as a JSON list")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.set_defaults(handler=_run)
 
@@ -189,7 +188,7 @@ def _run(args: argparse.Namespace) -> int:
         stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
         comparison = write_comparison(summaries, root / "batch" / stamp)
     if args.json:
-        print(json.dumps(summaries, indent=2, default=str))
+        print_json(summaries)
     else:
         print(format_table(summaries))
         if comparison:

@@ -3,12 +3,20 @@
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 from pathlib import Path
 
-from concic.commands.characterize import parse_float
+from concic.commands._common import (
+    add_json_option,
+    add_out_option,
+    add_speed_option,
+    add_vehicle_option,
+    optional_float,
+    output_dir,
+    parse_speed,
+    print_json,
+)
 
 MANOEUVRES = ("step", "sine", "double_lane_change")
 STEER_MODES = ("front", "rear", "both", "counter")
@@ -23,9 +31,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "linear3, linear2) with identical commands; writes overlaid figures, CSV and a JSON "
         "of errors per model against the sim, with a verdict which model is adequate.",
     )
-    p.add_argument("--vehicle", required=True, metavar="NAME|FILE", help="preset or TOML file")
+    add_vehicle_option(p)
     p.add_argument("--manoeuvre", required=True, metavar="|".join(MANOEUVRES))
-    p.add_argument("--speed", metavar="V", help="forward speed in m/s (default: nominal)")
+    add_speed_option(p, "forward speed in m/s (default: nominal)")
     p.add_argument(
         "--steer",
         default="front",
@@ -46,8 +54,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="FRACTION",
         help="transient RMS error over the sim's peak that a model may have (default 0.10)",
     )
-    p.add_argument("--out", metavar="DIR", help="output directory (default runs/compare/...)")
-    p.add_argument("--json", action="store_true", help="print the comparison as JSON")
+    add_out_option(p, "output directory (default runs/compare/...)")
+    add_json_option(p, "print the comparison as JSON")
     p.set_defaults(handler=_run)
 
 
@@ -66,33 +74,25 @@ def _run(args: argparse.Namespace) -> int:
     manoeuvre_kind = _choice(args.manoeuvre, MANOEUVRES, "--manoeuvre", "manoeuvre")
     steer = _choice(args.steer, STEER_MODES, "--steer", "steer")
     vehicle = resolve_vehicle(args.vehicle)
-    speed = None if args.speed is None else parse_float(args.speed, "--speed", "speed", "m/s", 0.0)
-    amplitude = None
-    if args.amplitude is not None:
-        amplitude = math.radians(parse_float(args.amplitude, "--amplitude", "amplitude", "deg"))
-    frequency = None
-    if args.frequency is not None:
-        frequency = parse_float(args.frequency, "--frequency", "frequency", "Hz", 0.0)
-    duration = None
-    if args.duration is not None:
-        duration = parse_float(args.duration, "--duration", "duration", "s", 0.0)
-    tolerance = cmp.Tolerance()
-    if args.tolerance is not None:
-        bound = parse_float(args.tolerance, "--tolerance", "tolerance", "(fraction)", 0.0)
-        tolerance = cmp.Tolerance(rms_over_peak=bound)
+    speed = parse_speed(args.speed)
+    amplitude = optional_float(args.amplitude, "--amplitude", "amplitude", "deg")
+    if amplitude is not None:
+        amplitude = math.radians(amplitude)
+    frequency = optional_float(args.frequency, "--frequency", "frequency", "Hz", 0.0)
+    duration = optional_float(args.duration, "--duration", "duration", "s", 0.0)
+    bound = optional_float(args.tolerance, "--tolerance", "tolerance", "(fraction)", 0.0)
+    tolerance = cmp.Tolerance() if bound is None else cmp.Tolerance(rms_over_peak=bound)
     models = cmp.parse_models(args.models)
     manoeuvre = cmp.make_manoeuvre(
         vehicle, manoeuvre_kind, speed, steer, amplitude, frequency, duration
     )
     result = cmp.compare(vehicle, manoeuvre, args.sim, models, tolerance=tolerance)
-    out_dir = (
-        Path(args.out)
-        if args.out
-        else Path("runs") / "compare" / f"{vehicle.name}_{manoeuvre_kind}_{steer}"
+    out_dir = output_dir(
+        args.out, Path("runs") / "compare" / f"{vehicle.name}_{manoeuvre_kind}_{steer}"
     )
     written = cmp.write_csv(out_dir, result) + cmp.write_figures(out_dir, result)
     if args.json:
-        print(json.dumps(result.to_dict(), indent=2))
+        print_json(result.to_dict())
     else:
         print(cmp.format_report(result))
         print(f"  wrote {len(written)} files to {out_dir}/", file=sys.stdout)

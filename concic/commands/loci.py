@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from concic.commands._common import add_out_option, add_vehicle_option, output_dir
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
@@ -13,13 +15,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Pole-zero loci per steer input -> output pair and eigenvalue loci with "
         "the velocity constant and yaw eigenvalue, as PNG figures and CSV.",
     )
-    p.add_argument("--vehicle", required=True, metavar="NAME|FILE", help="preset or TOML file")
+    add_vehicle_option(p)
     p.add_argument(
         "--speeds",
         metavar="START:STOP:N",
         help="speed grid in m/s (default: 0.1 x nominal to max, or past the critical speed)",
     )
-    p.add_argument("--out", metavar="DIR", help="output directory (default runs/loci/<vehicle>)")
+    add_out_option(p, "output directory (default runs/loci/<vehicle>)")
     p.set_defaults(handler=_run)
 
 
@@ -30,7 +32,7 @@ def _run(args: argparse.Namespace) -> int:
     vehicle = resolve_vehicle(args.vehicle)
     loci.check_layout(vehicle)
     speeds = loci.default_speeds(vehicle) if args.speeds is None else loci.parse_speeds(args.speeds)
-    out_dir = Path(args.out) if args.out else Path("runs") / "loci" / vehicle.name
+    out_dir = output_dir(args.out, Path("runs") / "loci" / vehicle.name)
     pz = loci.pole_zero_loci(vehicle, speeds)
     eig = loci.eigen_loci(vehicle, speeds)
     written = loci.write_csv(out_dir, pz, eig) + loci.write_figures(out_dir, vehicle, pz, eig)

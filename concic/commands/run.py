@@ -9,23 +9,28 @@ recording and a summary saying when and why.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from typing import Any
+
+from concic.commands._common import (
+    add_json_option,
+    add_out_option,
+    add_overrides_option,
+    print_json,
+)
 
 EXIT_FOR_STATUS = {"completed": 0, "left_path": 0, "diverged": 3, "interrupted": 130}
 
 
 def add_run_options(p: argparse.ArgumentParser, *, out_default: str | None) -> None:
     """The options ``run`` and ``demo`` share."""
-    p.add_argument(
-        "--out",
-        metavar="DIR",
-        default=out_default,
-        help="output root: writes DIR/<scenario>/<timestamp>/ (default: the scenario's "
+    add_out_option(
+        p,
+        "output root: writes DIR/<scenario>/<timestamp>/ (default: the scenario's "
         "output_dir, runs/)",
+        default=out_default,
     )
-    p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
+    add_json_option(p, "print the summary as JSON on stdout")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
 
 
@@ -41,14 +46,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--controller", metavar="C", help="override the controller (registry name or module:Class)"
     )
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a field, e.g. --set controller.params.g=1.5 (repeatable)",
-    )
+    add_overrides_option(p, "override a field, e.g. --set controller.params.g=1.5 (repeatable)")
     add_run_options(p, out_default=None)
     p.set_defaults(handler=_run)
 
@@ -78,7 +76,7 @@ def execute(scenario: Any, args: argparse.Namespace, note: str | None = None) ->
     if note:
         summary["note"] = note
     if args.json:
-        print(json.dumps(summary, indent=2, default=str))
+        print_json(summary)
     else:
         print(format_summary(summary))
         if note:

@@ -9,10 +9,20 @@ scenario's unchanged controller.
 from __future__ import annotations
 
 import argparse
-import json
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
-from concic.commands.characterize import parse_float
+from concic.commands._common import (
+    add_json_option,
+    add_out_option,
+    add_overrides_option,
+    add_speed_option,
+    add_vehicle_option,
+    parse_float,
+    parse_speed,
+    print_json,
+)
 from concic.errors import InputError
 
 _OPEN_LOOP_ONLY = ("speed", "horizon", "step_deg", "steer_mode")
@@ -27,11 +37,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "is perturbed under the same controller (--scenario).",
     )
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--vehicle", metavar="NAME|FILE", help="preset or TOML file")
+    add_vehicle_option(src, required=False)
     src.add_argument("--scenario", metavar="SCENARIO", help="scenario TOML file (closed loop)")
-    p.add_argument(
-        "--speed", metavar="V", help="forward speed in m/s, > 0 (default: the vehicle's nominal)"
-    )
+    add_speed_option(p)
     p.add_argument(
         "--perturb",
         metavar="FRACTION",
@@ -46,22 +54,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="front | rear | both | counter (default: counter on double-steer vehicles, "
         "else front)",
     )
-    p.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="scenario override, as for concic run (with --scenario; repeatable)",
-    )
+    add_overrides_option(p, "scenario override, as for concic run (with --scenario; repeatable)")
     p.add_argument(
         "--parameters",
         metavar="P1,P2,...",
         help="with --scenario: only these plant parameters (default all: M, M_s, I_x, I_z, "
         "C_f, C_r, K_phi, D_phi, a, b, h, tau), e.g. a,b,tau for a slow MuJoCo scenario",
     )
-    p.add_argument("--out", metavar="DIR", help="write CSV tables and PNG figures to DIR")
-    p.add_argument("--json", action="store_true", help="print the full result as JSON")
+    add_out_option(p, "write CSV tables and PNG figures to DIR")
+    add_json_option(p, "print the full result as JSON")
     p.set_defaults(handler=_run)
 
 
@@ -76,12 +77,9 @@ def _run(args: argparse.Namespace) -> int:
     from concic.vehicles import resolve_vehicle
 
     vehicle = resolve_vehicle(args.vehicle)
-    speed = (
-        None if args.speed is None else parse_float(args.speed, "--speed", "speed", "m/s", low=0.0)
-    )
     study = sensitivity.run_study(
         vehicle,
-        speed_mps=speed,
+        speed_mps=parse_speed(args.speed),
         perturb=parse_float(args.perturb, "--perturb", "perturb", "(a fraction)", low=0.0),
         horizon_s=parse_float(
             "2" if args.horizon is None else args.horizon, "--horizon", "horizon", "s", low=0.0
@@ -95,18 +93,8 @@ def _run(args: argparse.Namespace) -> int:
         ),
         steer_mode=args.steer_mode,
     )
-    written = []
-    if args.out:
-        out_dir = Path(args.out)
-        written = sensitivity.write_csv(study, out_dir) + sensitivity.write_figures(study, out_dir)
-    if args.json:
-        data = study.to_dict()
-        data["written"] = [str(p) for p in written]
-        print(json.dumps(data, indent=2))
-    else:
-        print(sensitivity.format_report(study))
-        if written:
-            print(f"\nwrote {len(written)} files to {args.out}/")
+    written = _write(study, args.out, (sensitivity.write_csv, sensitivity.write_figures))
+    _print(args, study, written, sensitivity.format_report)
     return 0
 
 
@@ -123,21 +111,30 @@ def _run_scenario(args: argparse.Namespace) -> int:
         overrides=tuple(args.overrides),
         parameters=None if args.parameters is None else _parameter_list(args.parameters),
     )
-    written = []
-    if args.out:
-        out_dir = Path(args.out)
-        written = sensitivity.write_closed_loop_csv(
-            study, out_dir
-        ) + sensitivity.write_closed_loop_figure(study, out_dir)
+    written = _write(
+        study, args.out, (sensitivity.write_closed_loop_csv, sensitivity.write_closed_loop_figure)
+    )
+    _print(args, study, written, sensitivity.format_closed_loop_report)
+    return 0
+
+
+def _write(study: Any, out: str | None, writers: Sequence[Callable[..., list[Path]]]) -> list[Path]:
+    """The files each writer makes of ``study`` in ``out``; none without ``--out``."""
+    if not out:
+        return []
+    return [path for write in writers for path in write(study, Path(out))]
+
+
+def _print(args: argparse.Namespace, study: Any, written: list[Path], report: Callable) -> None:
+    """Either study mode's result: JSON with the files written, or the report and a count."""
     if args.json:
         data = study.to_dict()
         data["written"] = [str(p) for p in written]
-        print(json.dumps(data, indent=2))
+        print_json(data)
     else:
-        print(sensitivity.format_closed_loop_report(study))
+        print(report(study))
         if written:
             print(f"\nwrote {len(written)} files to {args.out}/")
-    return 0
 
 
 def _parameter_list(text: str) -> tuple[str, ...]:

@@ -3,21 +3,21 @@
 from __future__ import annotations
 
 import argparse
-import json
 
+from concic.commands._common import add_json_option, print_json
 from concic.vehicles import PRESETS, Vehicle, resolve_vehicle
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("vehicles", help="list the preset vehicles and their parameters")
-    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    add_json_option(p, "print JSON instead of a table")
     p.set_defaults(handler=_list)
 
     v = subparsers.add_parser("vehicle", help="inspect one vehicle")
     vsub = v.add_subparsers(dest="vehicle_command", required=True, metavar="ACTION")
     show = vsub.add_parser("show", help="show a preset or a vehicle file with derived numbers")
     show.add_argument("vehicle", metavar="NAME|FILE")
-    show.add_argument("--json", action="store_true")
+    add_json_option(show)
     show.set_defaults(handler=_show)
 
 
@@ -38,7 +38,7 @@ def _summary_line(v: Vehicle) -> str:
 
 def _list(args: argparse.Namespace) -> int:
     if args.json:
-        print(json.dumps({name: v.to_dict(derived=True) for name, v in PRESETS.items()}, indent=2))
+        print_json({name: v.to_dict(derived=True) for name, v in PRESETS.items()})
     else:
         for v in PRESETS.values():
             print(_summary_line(v))
@@ -49,7 +49,7 @@ def _show(args: argparse.Namespace) -> int:
     v = resolve_vehicle(args.vehicle)
     data = v.to_dict(derived=True)
     if args.json:
-        print(json.dumps(data, indent=2))
+        print_json(data)
         return 0
     print(_summary_line(v))
     if v.note:
