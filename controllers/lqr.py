@@ -36,6 +36,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import control
 import numpy as np
@@ -100,6 +101,27 @@ def schedule_speeds(vehicle: Vehicle, min_speed_mps: float, points: int) -> np.n
     return np.linspace(min_speed_mps, top, int(points)) if top > min_speed_mps else np.array([top])
 
 
+# The gain-schedule fields every scheduled controller's Params declares, defined once so
+# their meaning and range cannot drift apart (each call is a fresh dataclass field).
+def schedule_min_speed_param():
+    return param(
+        0.2, "lowest design speed of the gain schedule (m/s)", low=0.0, low_inclusive=False
+    )
+
+
+def schedule_points_param():
+    return param(10, "design speeds in the gain schedule", low=1, high=200)
+
+
+def speed_schedule(
+    vehicle: Vehicle, params: Any, design: Callable[[Vehicle, float], GainPoint]
+) -> SpeedSchedule:
+    """``design`` on the grid of ``params.schedule_min_speed_mps`` / ``schedule_points``
+    (any Params declaring the two schedule fields)."""
+    speeds = schedule_speeds(vehicle, params.schedule_min_speed_mps, params.schedule_points)
+    return SpeedSchedule(speeds, lambda v: design(vehicle, v))
+
+
 def feedforward_point(model: TrackingModel, gain: np.ndarray) -> GainPoint:
     x_ff, u_ff = steady_state(model, 1.0)
     return GainPoint(model.speed_mps, gain, x_ff, u_ff)
@@ -137,10 +159,8 @@ class LqrParams(Params):
     q_yaw_rate: float = param(0.0, "weight on Omega^2 (s^2/rad^2)", low=0.0)
     r_steer: float = param(1.0, "weight R on delta_f^2 (1/rad^2)", low=0.0, low_inclusive=False)
     feedforward: bool = param(True, "curvature feedforward with the understeer term")
-    schedule_min_speed_mps: float = param(
-        0.2, "lowest design speed of the gain schedule (m/s)", low=0.0, low_inclusive=False
-    )
-    schedule_points: int = param(10, "design speeds in the gain schedule", low=1, high=200)
+    schedule_min_speed_mps: float = schedule_min_speed_param()
+    schedule_points: int = schedule_points_param()
 
 
 class LqrController:
@@ -186,10 +206,7 @@ class LqrController:
         layouts = self._layouts()
         require_layout(vehicle, self.name, layouts)
         self.vehicle = vehicle
-        speeds = schedule_speeds(
-            vehicle, self.params.schedule_min_speed_mps, self.params.schedule_points
-        )
-        self.schedule = SpeedSchedule(speeds, lambda v: self.design(vehicle, v))
+        self.schedule = speed_schedule(vehicle, self.params, self.design)
         self.lag_states = self.design_lag_s(vehicle) is not None
         self.path = path
         self.lead_s = self.design_lag_s(vehicle) or 0.0

@@ -23,7 +23,7 @@ import numpy as np
 
 from concic.vehicles import Layout, Vehicle
 from controllers.base import Params, param
-from controllers.lqr import LqrController
+from controllers.lqr import LqrController, schedule_min_speed_param, schedule_points_param
 
 
 @dataclass(frozen=True)
@@ -40,10 +40,8 @@ class DoubleSteerLqrParams(Params):
         "steering lag tau the design assumes (s); None or 0: an ideal actuator",
         low=0.0,
     )
-    schedule_min_speed_mps: float = param(
-        0.2, "lowest design speed of the gain schedule (m/s)", low=0.0, low_inclusive=False
-    )
-    schedule_points: int = param(10, "design speeds in the gain schedule", low=1, high=200)
+    schedule_min_speed_mps: float = schedule_min_speed_param()
+    schedule_points: int = schedule_points_param()
 
 
 class DoubleSteerLqrController(LqrController):

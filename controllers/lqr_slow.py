@@ -49,7 +49,14 @@ from controllers.base import (
     require_layout,
     steer_command,
 )
-from controllers.lqr import GainPoint, SpeedSchedule, lqr_gain, schedule_speeds, trim_curvatures
+from controllers.lqr import (
+    GainPoint,
+    lqr_gain,
+    schedule_min_speed_param,
+    schedule_points_param,
+    speed_schedule,
+    trim_curvatures,
+)
 
 
 def slow_lqr_gain(a_slow: np.ndarray, b_slow: np.ndarray, q_1: float, q_2: float, r: float):
@@ -68,10 +75,8 @@ class SlowLqrParams(Params):
         choices=("dynamic", "kinematic"),
     )
     feedforward: bool = param(True, "curvature feedforward with the understeer term")
-    schedule_min_speed_mps: float = param(
-        0.2, "lowest design speed of the gain schedule (m/s)", low=0.0, low_inclusive=False
-    )
-    schedule_points: int = param(10, "design speeds in the gain schedule", low=1, high=200)
+    schedule_min_speed_mps: float = schedule_min_speed_param()
+    schedule_points: int = schedule_points_param()
 
 
 class SlowLqrController:
@@ -116,9 +121,7 @@ class SlowLqrController:
     def reset(self, vehicle: Vehicle, path: Path) -> None:
         require_layout(vehicle, self.name, STEERED_LAYOUTS)
         self.vehicle, self.path = vehicle, path
-        p = self.params
-        speeds = schedule_speeds(vehicle, p.schedule_min_speed_mps, p.schedule_points)
-        self.schedule = SpeedSchedule(speeds, lambda v: self.design(vehicle, v))
+        self.schedule = speed_schedule(vehicle, self.params, self.design)
 
     def __call__(self, observation: Observation) -> SteerCommand:
         st, e = observation.state, observation.errors

@@ -39,7 +39,12 @@ from controllers.base import (
     require_layout,
     steer_command,
 )
-from controllers.lqr import SpeedSchedule, schedule_speeds, trim_curvatures
+from controllers.lqr import (
+    schedule_min_speed_param,
+    schedule_points_param,
+    speed_schedule,
+    trim_curvatures,
+)
 from controllers.lqr_slow import SlowLqrController, SlowLqrParams
 
 SMALL_TURN_RAD = 1e-6
@@ -74,10 +79,8 @@ class PreviewParams(Params):
         "steering lag the trim leads by (s); None: the vehicle's steer_lag_s",
         low=0.0,
     )
-    schedule_min_speed_mps: float = param(
-        0.2, "lowest design speed of the gain schedule (m/s)", low=0.0, low_inclusive=False
-    )
-    schedule_points: int = param(10, "design speeds in the gain schedule", low=1, high=200)
+    schedule_min_speed_mps: float = schedule_min_speed_param()
+    schedule_points: int = schedule_points_param()
 
 
 class PreviewController:
@@ -94,8 +97,7 @@ class PreviewController:
         slow = SlowLqrController(
             SlowLqrParams(q_offset=p.q_offset, q_heading=p.q_heading, r_steer=p.r_steer)
         )
-        speeds = schedule_speeds(vehicle, p.schedule_min_speed_mps, p.schedule_points)
-        self.schedule = SpeedSchedule(speeds, lambda v: slow.design_slow(vehicle, v))
+        self.schedule = speed_schedule(vehicle, p, slow.design_slow)
         lag = vehicle.steer_lag_s if p.steer_lag_s is None else p.steer_lag_s
         self.lead_s = lag
 
