@@ -122,6 +122,12 @@ def speed_schedule(
     return SpeedSchedule(speeds, lambda v: design(vehicle, v))
 
 
+def tracking_state(observation: Observation) -> np.ndarray:
+    """The measured error-model state x = [e_d, V_w, Omega, e_theta] (``STATES_TRACKING``)."""
+    st, e = observation.state, observation.errors
+    return np.array([e.offset_m, st.lateral_speed_mps, st.yaw_rate_radps, e.heading_error_rad])
+
+
 def feedforward_point(model: TrackingModel, gain: np.ndarray) -> GainPoint:
     x_ff, u_ff = steady_state(model, 1.0)
     return GainPoint(model.speed_mps, gain, x_ff, u_ff)
@@ -216,13 +222,15 @@ class LqrController:
 
     # --- control --------------------------------------------------------------
     def measured_state(self, observation: Observation) -> np.ndarray:
-        st, e = observation.state, observation.errors
-        x = [e.offset_m, st.lateral_speed_mps, st.yaw_rate_radps, e.heading_error_rad]
-        if self.lag_states:
-            x.append(st.front_steer_rad)
-            if self.double_steer:
-                x.append(st.rear_steer_rad)
-        return np.asarray(x)
+        x = tracking_state(observation)
+        if not self.lag_states:
+            return x
+        # the lag-augmented model's extra states: the actual steer angles
+        st = observation.state
+        lag = [st.front_steer_rad]
+        if self.double_steer:
+            lag.append(st.rear_steer_rad)
+        return np.concatenate([x, lag])
 
     def feedforward_curvatures(self, observation: Observation, speed_mps: float):
         """(kappa_state, kappa_input) of the trim; see ``trim_curvatures``."""

@@ -55,6 +55,7 @@ from controllers.lqr import (
     schedule_min_speed_param,
     schedule_points_param,
     speed_schedule,
+    tracking_state,
     trim_curvatures,
 )
 
@@ -124,11 +125,11 @@ class SlowLqrController:
         self.schedule = speed_schedule(vehicle, self.params, self.design)
 
     def __call__(self, observation: Observation) -> SteerCommand:
-        st, e = observation.state, observation.errors
-        point = self.schedule.at(guarded_speed(st.forward_speed_mps))
+        point = self.schedule.at(guarded_speed(observation.state.forward_speed_mps))
         kappa = 0.0
         if self.params.feedforward:
-            kappa, _ = trim_curvatures(self.path, e.s_m, self.vehicle.cg_to_rear_m)
-        x = np.array([e.offset_m, st.lateral_speed_mps, st.yaw_rate_radps, e.heading_error_rad])
+            b = self.vehicle.cg_to_rear_m
+            kappa, _ = trim_curvatures(self.path, observation.errors.s_m, b)
+        x = tracking_state(observation)
         delta = float(point.u_ff[0] * kappa - point.gain[0] @ (x - point.x_ff * kappa))
         return steer_command(observation, self.vehicle, delta)
