@@ -43,56 +43,65 @@ def _one(scenario, record: bool) -> tuple[float, float, int, int]:
     return wall, cpu, size, len(result.time_s)
 
 
-def main() -> dict:
+def main(pairs: int = PAIRS) -> dict:
     from concic.commands.demo import best_plant
     from concic.scenario import load_scenario
 
     plant = best_plant("mujoco")
     scenario = load_scenario(SCENARIO, plant=plant)
     _one(scenario, True)  # warm-up: imports, rerun's threads, the plant's first compile
-    wall_ratios, cpu_ratios, plain_walls, rec_walls, plain_cpu, rec_cpu = [], [], [], [], [], []
+    _one(scenario, False)
+    wall_ratios, cpu_ratios, extra_us, plain_walls, rec_walls, plain_cpu, rec_cpu = (
+        [] for _ in range(7)
+    )
     size = steps = 0
-    for i in range(PAIRS):
+    for i in range(pairs):
         order = (False, True) if i % 2 == 0 else (True, False)
         got = {rec: _one(scenario, rec) for rec in order}
         (w0, c0, _, steps), (w1, c1, size, _) = got[False], got[True]
         wall_ratios.append(w1 / w0)
         cpu_ratios.append(c1 / c0)
+        extra_us.append(1e6 * (w1 - w0) / steps)
         plain_walls.append(w0)
         rec_walls.append(w1)
         plain_cpu.append(c0)
         rec_cpu.append(c1)
-    wall_ratio = min(rec_walls) / min(plain_walls)
-    extra_us = 1e6 * (min(rec_walls) - min(plain_walls)) / steps
+    wall_ratio = statistics.median(wall_ratios)
+    cpu_ratio = statistics.median(cpu_ratios)
     out = {
         "plant": plant,
         "scenario": SCENARIO.name,
         "sim_duration_s": scenario.simulation.duration_s,
         "physics_steps": steps,
         "record_3d_hz": scenario.simulation.record_3d_hz,
-        "pairs": PAIRS,
-        "wall_unrecorded_min_s": min(plain_walls),
-        "wall_recorded_min_s": min(rec_walls),
+        "pairs": pairs,
+        "wall_unrecorded_median_s": statistics.median(plain_walls),
+        "wall_recorded_median_s": statistics.median(rec_walls),
         "wall_ratio": wall_ratio,
-        "wall_ratio_median_of_pairs": statistics.median(wall_ratios),
         "wall_ratios": wall_ratios,
-        "cpu_ratio": min(rec_cpu) / min(plain_cpu),
-        "cpu_ratio_median_of_pairs": statistics.median(cpu_ratios),
-        "recording_cost_us_per_step": extra_us,
+        "wall_ratio_fastest": min(rec_walls) / min(plain_walls),
+        "cpu_ratio": cpu_ratio,
+        "cpu_ratios": cpu_ratios,
+        "cpu_ratio_fastest": min(rec_cpu) / min(plain_cpu),
+        "recording_cost_us_per_step": statistics.median(extra_us),
         "rrd_size_mb": size / 1e6,
         "goal_ratio": GOAL_RATIO,
         "goal_met": wall_ratio <= GOAL_RATIO,
     }
     print(
-        f"recording on {plant}: wall x{wall_ratio:.3f} (fastest of {PAIRS} each; per-pair "
-        f"median x{out['wall_ratio_median_of_pairs']:.3f}, range {min(wall_ratios):.3f}.."
-        f"{max(wall_ratios):.3f}), CPU x{out['cpu_ratio']:.3f}, {extra_us:.1f} us per physics "
-        f"step, {out['rrd_size_mb']:.1f} MB for {steps} steps; unrecorded run "
-        f"{min(plain_walls):.2f} s; goal <= x{GOAL_RATIO}: "
+        f"recording on {plant}: wall x{wall_ratio:.3f} (median of {pairs} pairs, range "
+        f"{min(wall_ratios):.3f}..{max(wall_ratios):.3f}; fastest-of x"
+        f"{out['wall_ratio_fastest']:.3f}), CPU x{cpu_ratio:.3f} (range {min(cpu_ratios):.3f}.."
+        f"{max(cpu_ratios):.3f}; fastest-of x{out['cpu_ratio_fastest']:.3f}), "
+        f"{out['recording_cost_us_per_step']:.2f} us per physics step, "
+        f"{out['rrd_size_mb']:.1f} MB for {steps} steps; unrecorded run "
+        f"{out['wall_unrecorded_median_s']:.2f} s; goal <= x{GOAL_RATIO}: "
         + ("met" if out["goal_met"] else "NOT met")
     )
     return out
 
 
 if __name__ == "__main__":
-    main()
+    import sys
+
+    main(int(sys.argv[1]) if len(sys.argv) > 1 else PAIRS)

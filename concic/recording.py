@@ -160,6 +160,20 @@ def geometry_from_mujoco(model, vehicle) -> VehicleGeometry | None:
     )
 
 
+@dataclass(frozen=True)
+class _ListColumn:
+    """A ready arrow column for ``send_columns`` (rerun's ``ComponentBatchLike`` protocol)."""
+
+    descriptor: object
+    array: object
+
+    def component_descriptor(self):
+        return self.descriptor
+
+    def as_arrow_array(self):
+        return self.array
+
+
 class RunRecorder:
     """Buffers a run's arrays and streams them to ``run.rrd`` with ``send_columns``."""
 
@@ -184,6 +198,7 @@ class RunRecorder:
         self.frame_period_s = 1.0 / record_3d_hz
         self._last_slot = -1.0
         self._channels: dict[str, tuple[str, ...]] = {}
+        self._offset_cache: dict[tuple[int, int], object] = {}  # arrow offsets by shape
         self._closed = False
         if geometry is not None:
             self._log_geometry(geometry)
@@ -248,7 +263,6 @@ class RunRecorder:
         groups: dict[str, tuple[np.ndarray, list[str], list[np.ndarray]]] = {}
         for key, (times_s, values) in series.items():
             entity, _, channel = key.rpartition("/")
-            times_s = np.asarray(times_s, dtype=float)
             if entity in groups:
                 t_ref, channels, columns = groups[entity]
                 if len(t_ref) != len(times_s):
@@ -258,8 +272,11 @@ class RunRecorder:
                 groups[entity] = (times_s, channels, columns)
             channels.append(channel)
             columns.append(np.asarray(values, dtype=float))
+        descriptor = rr.Scalars.descriptor_scalars()
+        time_columns: dict[int, object] = {}  # one arrow time column per time base
         for entity, (times_s, channels, columns) in groups.items():
-            if times_s.size == 0:
+            n = len(times_s)
+            if n == 0:
                 continue
             path = f"{SERIES_ROOT}/{entity}"
             known = self._channels.get(path)
@@ -269,14 +286,32 @@ class RunRecorder:
                 self.rec.log(path, self._rr.SeriesLines(names=channels), static=True)
             elif known != tuple(channels):
                 raise ValueError(f"{path}: channels changed from {known} to {tuple(channels)}")
-            block = np.column_stack(columns)
-            self.rec.send_columns(
-                path,
-                indexes=[rr.TimeColumn(TIMELINE, duration=times_s)],
-                columns=rr.Scalars.columns(scalars=block.ravel()).partition(
-                    np.full(len(times_s), block.shape[1])
-                ),
-            )
+            index = time_columns.get(id(times_s))
+            if index is None:
+                seconds = np.asarray(times_s, dtype=float)
+                index = time_columns[id(times_s)] = rr.TimeColumn(TIMELINE, duration=seconds)
+            block = np.empty((n, len(columns)))
+            for j, column in enumerate(columns):
+                block[:, j] = column
+            self.rec.send_columns(path, indexes=[index], columns=[self._rows(descriptor, block)])
+
+    def _rows(self, descriptor, block: np.ndarray) -> _ListColumn:
+        """A component column of one list of ``block.shape[1]`` scalars per row.
+
+        Built straight as an arrow list array over the block's memory: rerun's
+        ``Scalars.columns(...).partition(...)`` copies the values twice more and
+        derives the same offsets from per-row lengths in Python on every call.
+        """
+        import pyarrow as pa
+
+        rows, width = block.shape
+        key = (rows, width)
+        offsets = self._offset_cache.get(key)
+        if offsets is None:
+            offsets = pa.array(np.arange(0, (rows + 1) * width, width, dtype=np.int32))
+            self._offset_cache[key] = offsets
+        values = pa.array(block.reshape(-1))  # a view: C-contiguous float64, no copy
+        return _ListColumn(descriptor, pa.ListArray.from_arrays(offsets, values))
 
     def send_frames(self, times_s: np.ndarray, signals: np.ndarray, names: Sequence[str]) -> None:
         """Send 3D frames, decimated to ``record_3d_hz``, from a block of plant signals."""
