@@ -1,0 +1,162 @@
+"""Each shipped MuJoCo scenario does what its description says, checked against closed forms.
+
+The thesis cases (nonlinear3) are covered in test_scenario.py; these run the
+shipped files on their own plant (MuJoCo), unrecorded, and compare the run
+with numbers computed here independently: kinematic turning geometry, linear
+tyre slip, the Archimedean spiral's curvature, force balance.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from concic.runner import SETTLE_BAND_M, plant_available, run_scenario
+from concic.scenario import load_scenario
+
+SCEN = Path(__file__).resolve().parents[1] / "scenarios"
+
+pytestmark = pytest.mark.skipif(not plant_available("mujoco"), reason="needs the MuJoCo plant")
+
+
+def _run(name: str, *overrides: str):
+    return run_scenario(load_scenario(SCEN / name, list(overrides)), record=False, figures=False)
+
+
+def _last_outside_band(t: np.ndarray, e: np.ndarray, band: float) -> float:
+    out = np.flatnonzero(np.abs(e) > band)
+    return float(t[out[-1] + 1]) if out.size else 0.0
+
+
+def test_lateral_pulse_leaves_the_band_and_recovers() -> None:
+    r = _run("straight_lateral_pulse.toml")
+    (pulse,) = r.scenario.disturbances.pulses
+    t, e = r.time_s, r.offset_m
+    t_end = pulse.start_s + pulse.duration_s
+    assert np.max(np.abs(e[t < pulse.start_s])) < 1e-4  # on the path until the gust
+    # force balance once the tyres have built up: the tyre side forces cancel the gust
+    tyres = sum(r.signal(f"lateral_force_n/{w}") for w in r.wheel_names)
+    held = (t > pulse.start_s + 0.3) & (t < t_end - 0.01)
+    assert np.mean(tyres[held]) == pytest.approx(-pulse.force_n, rel=0.03)
+    # a push to the left (+y body) moves the vehicle left of the path: e_d > 0
+    peak = int(np.argmax(np.abs(e)))
+    assert e[peak] > 0.0 and pulse.start_s < t[peak] < t_end + 0.5
+    # the gust must push it out of the 2 cm band, else "settling" measures nothing
+    assert e[peak] > 1.2 * SETTLE_BAND_M
+    back = _last_outside_band(t, e, SETTLE_BAND_M)
+    assert t_end < back < t_end + 1.0
+    assert r.summary["settling_time_2cm_s"] == pytest.approx(back, abs=2e-3)
+    assert np.max(np.abs(e[t > back + 2.0])) < 5e-3
+
+
+def test_circle_steady_offset_and_kinematic_sideslip() -> None:
+    """Steady |e_d| < 2 cm (issue 4); body heading lags the tangent by the CG's sideslip,
+    asin(b/R) for a front-steered vehicle minus the rear tyre slip angle (linear tyre)."""
+    r = _run("circle.toml", "simulation.duration_s=12.0")
+    v, spec = r.scenario.vehicle, r.scenario.path
+    radius, speed = spec["radius_m"], r.scenario.speed.speed_mps
+    steady = r.time_s > 8.0
+    assert np.max(np.abs(r.offset_m[steady])) < 0.02
+    wheelbase = v.cg_to_front_m + v.cg_to_rear_m
+    rear_force = v.mass_kg * speed**2 / radius * v.cg_to_front_m / wheelbase
+    rear_slip = rear_force / v.cornering_stiffness_rear_n_per_rad
+    expected = -(math.asin(v.cg_to_rear_m / radius) - rear_slip)  # left turn: e_theta < 0
+    # 1.5 %: the kinematic value alone (-0.1405 rad) is 5 % away and would fail
+    assert np.mean(r.heading_error_rad[steady]) == pytest.approx(expected, rel=0.015)
+
+
+def test_double_steering_beats_front_steering_with_kinematic_steer_angles() -> None:
+    double = _run("double_vs_front/double_steering.toml")
+    front = _run("double_vs_front/front_steering.toml")
+    assert double.summary["rms_offset_m"] < 0.7 * front.summary["rms_offset_m"]
+    assert double.summary["max_abs_offset_m"] < front.summary["max_abs_offset_m"]
+    v = front.scenario.vehicle
+    wheelbase, b = v.cg_to_front_m + v.cg_to_rear_m, v.cg_to_rear_m
+    radius = 3.0  # the arc of both files
+    segs = front.scenario.path["segments"]
+    assert [s["radius_m"] for s in segs if s["type"] == "arc"] == [radius]
+    # the middle of the arc: after the 3 m line and 1.5 m clothoid, 2 pi R / 3 long
+    arc_start = 4.5
+    arc_len = radius * math.radians(120.0)
+    for r in (front, double):
+        mid = (r.s_m > arc_start + 2.0) & (r.s_m < arc_start + arc_len - 0.5)
+        assert mid.sum() > 1000
+        tan_f = np.tan(r.signal("front_steer_rad")[mid]).mean()
+        tan_r = np.tan(r.signal("rear_steer_rad")[mid]).mean()
+        if r is front:
+            # rear unit straight: the turn centre is on the rear axle line, R0 = sqrt(R^2 - b^2)
+            assert tan_r == pytest.approx(0.0, abs=1e-3)
+            assert tan_f == pytest.approx(wheelbase / math.sqrt(radius**2 - b**2), rel=0.03)
+        else:
+            # no slip: tan(delta_f) - tan(delta_r) = L / R0, the centre near abeam the CG
+            assert tan_r < 0.0 < tan_f
+            assert tan_f - tan_r == pytest.approx(wheelbase / radius, rel=0.03)
+
+
+def test_diffdrive_wheel_speeds_follow_the_turning_geometry() -> None:
+    r = _run("diffdrive_composite.toml")
+    v = r.scenario.vehicle
+    assert r.status == "completed" and r.summary["path_completion"] == pytest.approx(1.0)
+    left, right = (r.signal(f"wheel_speed_radps/{w}") for w in r.wheel_names[:2])
+    # inside the first arc (R = 2 m, left turn) after the entry clothoid (s = 3 .. 4 m)
+    arc = (r.s_m > 4.5) & (r.s_m < 4.0 + 2.0 * math.pi / 2.0 - 0.3)
+    ratio = np.mean(((right - left) / (right + left))[arc])
+    assert ratio == pytest.approx(v.half_track_m / 2.0, rel=0.02)
+    rim_speed = np.mean(((right + left) / 2.0)[arc]) * v.wheel_radius_m
+    assert rim_speed == pytest.approx(r.scenario.speed.speed_mps, rel=0.01)
+    # converged from 0.2 m / 22.5 deg before the first curve ends
+    assert np.max(np.abs(r.offset_m[r.time_s > 5.0])) < 0.015
+
+
+def test_figure_eight_projection_stays_on_its_branch() -> None:
+    r = _run("figure_eight.toml")
+    ds = np.diff(r.s_m)
+    wraps = ds < -0.5 * r.path_length_m
+    assert r.path_closed and wraps.sum() == 1  # 45 m on a 34 m loop: one lap completed
+    ds[wraps] += r.path_length_m
+    # forward by about V dt at every step: no jump to the other branch at the crossing
+    dt = np.diff(r.time_s)
+    assert np.all(ds > 0.0) and np.all(ds < 1.5 * r.scenario.speed.speed_mps * dt)
+    assert np.max(np.abs(r.offset_m)) < 0.02
+
+
+def _archimedean(r0: float, r1: float, turns: float, n: int = 200_001):
+    """Arc length and curvature of r = r0 + c theta (polar), from the closed form
+    kappa = (r^2 + 2 c^2) / (r^2 + c^2)^1.5."""
+    c = (r1 - r0) / (2.0 * math.pi * turns)
+    theta = np.linspace(0.0, 2.0 * math.pi * turns, n)
+    rad = r0 + c * theta
+    speed = np.sqrt(rad**2 + c**2)
+    s = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(theta))])
+    return s, (rad**2 + 2.0 * c**2) / speed**3
+
+
+def test_spiral_speed_follows_the_curvature_limit() -> None:
+    r = _run("spiral_speed_regulation.toml")
+    sc = r.scenario
+    p, sp = sc.path, sc.speed
+    s_ref, kappa = _archimedean(p["start_radius_m"], p["end_radius_m"], p["turns"])
+    # the numbers the description states
+    assert 1.0 / kappa[0] == pytest.approx(7.98, abs=0.01)
+    assert 1.0 / kappa[-1] == pytest.approx(1.43, abs=0.01)
+    assert r.status == "completed" and r.path_length_m == pytest.approx(s_ref[-1], rel=1e-3)
+    # curvature grows along the spiral, so the previewed maximum is at s + preview
+    k = r.steps_per_control
+    s_ctl = r.s_m[::k][: len(r.control_time_s)]
+    k_ahead = np.interp(np.minimum(s_ctl + sp.preview_m, s_ref[-1]), s_ref, kappa)
+    limit = np.clip(
+        np.sqrt(sp.max_lateral_accel_mps2 / k_ahead), sp.min_speed_mps, sp.max_speed_mps
+    )
+    assert r.speed_ref_mps == pytest.approx(limit, rel=0.01, abs=1e-3)
+    end_speed = math.sqrt(sp.max_lateral_accel_mps2 / kappa[-1])
+    assert end_speed == pytest.approx(0.93, abs=0.01)
+    forward = r.signal("forward_speed_mps")
+    assert forward[-1] == pytest.approx(end_speed, rel=0.02)
+    assert np.max(forward) < sp.max_speed_mps * 1.01
+    settled = r.time_s > 3.0
+    a_y = np.abs(r.signal("lateral_accel_mps2"))
+    assert np.max(a_y[settled]) < 1.1 * sp.max_lateral_accel_mps2
+    assert np.max(np.abs(r.offset_m[settled])) < 0.01
