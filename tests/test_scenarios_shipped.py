@@ -1,4 +1,4 @@
-"""Each shipped MuJoCo scenario does what its description says, checked against closed forms.
+"""Each shipped scenario does what its description says, checked against closed forms.
 
 The thesis cases (nonlinear3) are covered in test_scenario.py; these run the
 shipped files on their own plant (MuJoCo), unrecorded, and compare the run
@@ -19,7 +19,7 @@ from concic.scenario import load_scenario
 
 SCEN = Path(__file__).resolve().parents[1] / "scenarios"
 
-pytestmark = pytest.mark.skipif(not plant_available("mujoco"), reason="needs the MuJoCo plant")
+needs_mujoco = pytest.mark.skipif(not plant_available("mujoco"), reason="needs the MuJoCo plant")
 
 
 def _run(name: str, *overrides: str):
@@ -28,9 +28,12 @@ def _run(name: str, *overrides: str):
 
 def _last_outside_band(t: np.ndarray, e: np.ndarray, band: float) -> float:
     out = np.flatnonzero(np.abs(e) > band)
+    if out.size and out[-1] == len(e) - 1:
+        return math.inf  # still outside at the end
     return float(t[out[-1] + 1]) if out.size else 0.0
 
 
+@needs_mujoco
 def test_lateral_pulse_leaves_the_band_and_recovers() -> None:
     r = _run("straight_lateral_pulse.toml")
     (pulse,) = r.scenario.disturbances.pulses
@@ -52,6 +55,7 @@ def test_lateral_pulse_leaves_the_band_and_recovers() -> None:
     assert np.max(np.abs(e[t > back + 2.0])) < 5e-3
 
 
+@needs_mujoco
 def test_circle_steady_offset_and_kinematic_sideslip() -> None:
     """Steady |e_d| < 2 cm (issue 4); body heading lags the tangent by the CG's sideslip,
     asin(b/R) for a front-steered vehicle minus the rear tyre slip angle (linear tyre)."""
@@ -68,6 +72,7 @@ def test_circle_steady_offset_and_kinematic_sideslip() -> None:
     assert np.mean(r.heading_error_rad[steady]) == pytest.approx(expected, rel=0.015)
 
 
+@needs_mujoco
 def test_double_steering_beats_front_steering_with_kinematic_steer_angles() -> None:
     double = _run("double_vs_front/double_steering.toml")
     front = _run("double_vs_front/front_steering.toml")
@@ -96,6 +101,7 @@ def test_double_steering_beats_front_steering_with_kinematic_steer_angles() -> N
             assert tan_f - tan_r == pytest.approx(wheelbase / radius, rel=0.03)
 
 
+@needs_mujoco
 def test_diffdrive_wheel_speeds_follow_the_turning_geometry() -> None:
     r = _run("diffdrive_composite.toml")
     v = r.scenario.vehicle
@@ -111,6 +117,7 @@ def test_diffdrive_wheel_speeds_follow_the_turning_geometry() -> None:
     assert np.max(np.abs(r.offset_m[r.time_s > 5.0])) < 0.015
 
 
+@needs_mujoco
 def test_figure_eight_projection_stays_on_its_branch() -> None:
     r = _run("figure_eight.toml")
     ds = np.diff(r.s_m)
@@ -134,6 +141,7 @@ def _archimedean(r0: float, r1: float, turns: float, n: int = 200_001):
     return s, (rad**2 + 2.0 * c**2) / speed**3
 
 
+@needs_mujoco
 def test_spiral_speed_follows_the_curvature_limit() -> None:
     r = _run("spiral_speed_regulation.toml")
     sc = r.scenario
@@ -160,3 +168,38 @@ def test_spiral_speed_follows_the_curvature_limit() -> None:
     a_y = np.abs(r.signal("lateral_accel_mps2"))
     assert np.max(a_y[settled]) < 1.1 * sp.max_lateral_accel_mps2
     assert np.max(np.abs(r.offset_m[settled])) < 0.01
+
+
+def _sign_changes(e: np.ndarray, floor_m: float = 1e-3) -> int:
+    s = np.sign(e[np.abs(e) > floor_m])
+    return int(np.sum(s[1:] != s[:-1]))
+
+
+def test_g_sweep_goes_from_sluggish_to_hunting_as_its_description_says() -> None:
+    """Section 7.2.3: oscillatory for g > 1.5; the per-g outcomes the files state."""
+    runs = {}
+    for path in sorted((SCEN / "g_sweep").glob("*.toml")):
+        r = run_scenario(load_scenario(path), record=False, figures=False)
+        runs[r.scenario.controller.params["g"]] = r
+    assert sorted(runs) == [0.3, 0.6, 1.0, 1.5, 2.0]
+    limit = runs[2.0].scenario.vehicle.max_steer_rad
+    assert limit == pytest.approx(math.radians(45.0), abs=1e-3)  # the "45 deg" the files state
+
+    def late(g: float) -> float:  # what is left after 6 s
+        r = runs[g]
+        return float(np.max(np.abs(r.offset_m[r.time_s > 6.0])))
+
+    def peak_steer(g: float) -> float:
+        return float(np.max(np.abs(runs[g].signal("front_steer_rad"))))
+
+    settle = {g: _last_outside_band(r.time_s, r.offset_m, SETTLE_BAND_M) for g, r in runs.items()}
+    # 0.3: sluggish, a deep undershoot and the slowest to settle of the non-hunting gains
+    assert np.min(runs[0.3].offset_m) < -0.05 and settle[0.3] > 10.0
+    # 0.6 and 1.0: settle in a few seconds without oscillating (at most one swing past zero)
+    assert settle[0.6] < 3.0 and settle[1.0] < 1.5
+    assert late(0.6) < 5e-3 and late(1.0) < 5e-3
+    assert 0.9 * limit < peak_steer(1.0) < limit and peak_steer(0.6) < 0.6 * limit
+    # 1.5: oscillates (many swings) but decays; 2.0: a sustained limit cycle at the steer limit
+    assert _sign_changes(runs[1.5].offset_m) >= 6 and late(1.5) < 0.01
+    assert _sign_changes(runs[2.0].offset_m) >= 10 and late(2.0) > 0.05
+    assert peak_steer(2.0) > 0.99 * limit and math.isinf(settle[2.0])
