@@ -3,17 +3,20 @@
 Goal (issue 5): recording a full run, time series at the physics rate and 3D
 frames at >= 50 Hz, adds <= 10 % to the run's wall time. Each pair runs the
 same scenario unrecorded and recorded back to back (alternating which goes
-first), so the machine's load drifts equally over both; the ratio reported
-is the ratio of each variant's fastest run (the run least disturbed by other
-load on a shared machine), with the median of the per-pair ratios beside
-it. Wall time covers the whole ``run_scenario`` call
-(recorder set-up, static data, every flush, closing the file) except the
-figures, which are the same either way. Process CPU time (main thread plus
-rerun's encoder threads) is reported too: on a shared machine it is the
-steadier of the two. On a quiet moment of the 2-core CI-class machine the
-recording added about 5 % wall, 5.5 % main-thread CPU and 7.5 % process CPU
-to the 45 s demo run on MuJoCo; with other jobs running the fastest-of-9
-ratio scatters by about +/- 5 % between invocations.
+first), so the machine's load drifts equally over both; the headline ratios
+(wall, and process CPU: main thread plus rerun's encoder and file-writer
+threads) are the medians of the per-pair ratios, with each variant's
+fastest-of ratio beside them. Wall time covers the whole ``run_scenario``
+call (recorder set-up, static data, every flush, closing the file) except
+the figures, which are the same either way.
+
+On a shared 2-core machine the per-pair ratios scatter by +/- 10 % with
+other jobs' load, more than the recording costs. So the bench also
+attributes the cost directly, which load barely moves: the main thread's CPU
+inside the recorder's calls, plus the CPU of every thread other than the
+main one (rerun's batcher, encoder and file writer) beyond what the
+unrecorded run's other threads use, both as a share of the unrecorded run's
+CPU time.
 
 The plant is MuJoCo when this install has it (the case the goal is about:
 the cheapest plant per step, so recording weighs most), else nonlinear3.
@@ -21,6 +24,8 @@ the cheapest plant per step, so recording weighs most), else nonlinear3.
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import statistics
 import tempfile
 import time
@@ -30,17 +35,54 @@ from pathlib import Path
 SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "concic3_demo.toml"
 PAIRS = 9
 GOAL_RATIO = 1.10
+_RECORDER_CALLS = ("__init__", "log_text", "log_path", "send_series", "send_frames", "close")
 
 
-def _one(scenario, record: bool) -> tuple[float, float, int, int]:
+@contextlib.contextmanager
+def _recorder_cpu(total: list[float]):
+    """Add the main thread's CPU time spent inside RunRecorder calls to ``total[0]``."""
+    from concic.recording import RunRecorder
+
+    saved = {name: RunRecorder.__dict__[name] for name in _RECORDER_CALLS}
+
+    def timed(method):
+        @functools.wraps(method)
+        def call(*args, **kwargs):
+            cpu0 = time.thread_time()
+            try:
+                return method(*args, **kwargs)
+            finally:
+                total[0] += time.thread_time() - cpu0
+
+        return call
+
+    for name, method in saved.items():
+        setattr(RunRecorder, name, timed(method))
+    try:
+        yield
+    finally:
+        for name, method in saved.items():
+            setattr(RunRecorder, name, method)
+
+
+def _one(scenario, record: bool) -> dict:
     from concic.runner import run_scenario
 
-    with tempfile.TemporaryDirectory() as out:
-        wall0, cpu0 = time.perf_counter(), time.process_time()
+    in_recorder = [0.0]
+    with tempfile.TemporaryDirectory() as out, _recorder_cpu(in_recorder):
+        wall0, cpu0, main0 = time.perf_counter(), time.process_time(), time.thread_time()
         result = run_scenario(scenario, out_dir=out, record=record, figures=False)
         wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+        main = time.thread_time() - main0
         size = (result.run_dir / "run.rrd").stat().st_size if record else 0
-    return wall, cpu, size, len(result.time_s)
+    return {
+        "wall": wall,
+        "cpu": cpu,
+        "other_threads": cpu - main,  # threads that ended are still in process_time
+        "in_recorder": in_recorder[0],
+        "size": size,
+        "steps": len(result.time_s),
+    }
 
 
 def main(pairs: int = PAIRS) -> dict:
@@ -51,23 +93,26 @@ def main(pairs: int = PAIRS) -> dict:
     scenario = load_scenario(SCENARIO, plant=plant)
     _one(scenario, True)  # warm-up: imports, rerun's threads, the plant's first compile
     _one(scenario, False)
-    wall_ratios, cpu_ratios, extra_us, plain_walls, rec_walls, plain_cpu, rec_cpu = (
-        [] for _ in range(7)
-    )
-    size = steps = 0
+    plain, rec = [], []
     for i in range(pairs):
         order = (False, True) if i % 2 == 0 else (True, False)
-        got = {rec: _one(scenario, rec) for rec in order}
-        (w0, c0, _, steps), (w1, c1, size, _) = got[False], got[True]
-        wall_ratios.append(w1 / w0)
-        cpu_ratios.append(c1 / c0)
-        extra_us.append(1e6 * (w1 - w0) / steps)
-        plain_walls.append(w0)
-        rec_walls.append(w1)
-        plain_cpu.append(c0)
-        rec_cpu.append(c1)
-    wall_ratio = statistics.median(wall_ratios)
-    cpu_ratio = statistics.median(cpu_ratios)
+        got = {recorded: _one(scenario, recorded) for recorded in order}
+        plain.append(got[False])
+        rec.append(got[True])
+
+    def med(runs, key):
+        return statistics.median(r[key] for r in runs)
+
+    wall_ratios = [r["wall"] / p["wall"] for p, r in zip(plain, rec, strict=True)]
+    cpu_ratios = [r["cpu"] / p["cpu"] for p, r in zip(plain, rec, strict=True)]
+    steps = rec[0]["steps"]
+    extra_us = [1e6 * (r["wall"] - p["wall"]) / steps for p, r in zip(plain, rec, strict=True)]
+    attributed = [
+        r["in_recorder"] + r["other_threads"] - p["other_threads"]
+        for p, r in zip(plain, rec, strict=True)
+    ]
+    plain_cpu = med(plain, "cpu")
+    wall_ratio, cpu_ratio = statistics.median(wall_ratios), statistics.median(cpu_ratios)
     out = {
         "plant": plant,
         "scenario": SCENARIO.name,
@@ -75,16 +120,22 @@ def main(pairs: int = PAIRS) -> dict:
         "physics_steps": steps,
         "record_3d_hz": scenario.simulation.record_3d_hz,
         "pairs": pairs,
-        "wall_unrecorded_median_s": statistics.median(plain_walls),
-        "wall_recorded_median_s": statistics.median(rec_walls),
+        "wall_unrecorded_median_s": med(plain, "wall"),
+        "wall_recorded_median_s": med(rec, "wall"),
+        "cpu_unrecorded_median_s": plain_cpu,
         "wall_ratio": wall_ratio,
         "wall_ratios": wall_ratios,
-        "wall_ratio_fastest": min(rec_walls) / min(plain_walls),
+        "wall_ratio_fastest": min(r["wall"] for r in rec) / min(p["wall"] for p in plain),
         "cpu_ratio": cpu_ratio,
         "cpu_ratios": cpu_ratios,
-        "cpu_ratio_fastest": min(rec_cpu) / min(plain_cpu),
+        "cpu_ratio_fastest": min(r["cpu"] for r in rec) / min(p["cpu"] for p in plain),
         "recording_cost_us_per_step": statistics.median(extra_us),
-        "rrd_size_mb": size / 1e6,
+        "recorder_main_thread_cpu_s": med(rec, "in_recorder"),
+        "recorder_other_threads_cpu_s": statistics.median(
+            r["other_threads"] - p["other_threads"] for p, r in zip(plain, rec, strict=True)
+        ),
+        "recorder_cpu_share": statistics.median(attributed) / plain_cpu,
+        "rrd_size_mb": rec[0]["size"] / 1e6,
         "goal_ratio": GOAL_RATIO,
         "goal_met": wall_ratio <= GOAL_RATIO,
     }
@@ -93,9 +144,12 @@ def main(pairs: int = PAIRS) -> dict:
         f"{min(wall_ratios):.3f}..{max(wall_ratios):.3f}; fastest-of x"
         f"{out['wall_ratio_fastest']:.3f}), CPU x{cpu_ratio:.3f} (range {min(cpu_ratios):.3f}.."
         f"{max(cpu_ratios):.3f}; fastest-of x{out['cpu_ratio_fastest']:.3f}), "
-        f"{out['recording_cost_us_per_step']:.2f} us per physics step, "
-        f"{out['rrd_size_mb']:.1f} MB for {steps} steps; unrecorded run "
-        f"{out['wall_unrecorded_median_s']:.2f} s; goal <= x{GOAL_RATIO}: "
+        f"{out['recording_cost_us_per_step']:.2f} us wall per physics step; recorder CPU "
+        f"{1e3 * out['recorder_main_thread_cpu_s']:.0f} ms main thread + "
+        f"{1e3 * out['recorder_other_threads_cpu_s']:.0f} ms rerun threads = "
+        f"{100 * out['recorder_cpu_share']:.1f} % of the unrecorded run's "
+        f"{plain_cpu:.2f} s CPU; {out['rrd_size_mb']:.1f} MB for {steps} steps; "
+        f"unrecorded run {out['wall_unrecorded_median_s']:.2f} s wall; goal <= x{GOAL_RATIO}: "
         + ("met" if out["goal_met"] else "NOT met")
     )
     return out
