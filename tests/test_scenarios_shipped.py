@@ -203,3 +203,24 @@ def test_g_sweep_goes_from_sluggish_to_hunting_as_its_description_says() -> None
     assert _sign_changes(runs[1.5].offset_m) >= 6 and late(1.5) < 0.01
     assert _sign_changes(runs[2.0].offset_m) >= 10 and late(2.0) > 0.05
     assert peak_steer(2.0) > 0.99 * limit and math.isinf(settle[2.0])
+
+
+def test_fig7_7_pair_matches_its_descriptions() -> None:
+    nl = run_scenario(load_scenario(SCEN / "fig7_7_nonlinear.toml"), record=False, figures=False)
+    prop = run_scenario(
+        load_scenario(SCEN / "fig7_7_proportional.toml"), record=False, figures=False
+    )
+    g, k_1, k_2 = (nl.scenario.controller.params[k] for k in ("g", "k_1", "k_2"))
+    assert (g, k_1, k_2) == (0.6, 1.0, 1.0)  # the thesis's settings for its figures
+    # the proportional file is (7.15) without a*Omega: gains g K_2 on e_d and g K_1 on e_theta
+    pp = prop.scenario.controller.params
+    assert (pp["k_offset_rad_per_m"], pp["k_heading"]) == (g * k_2, g * k_1)
+    # at t = 0 (Omega = 0) both laws command -g (K_1 e_theta + K_2 e_d)
+    first = -g * (k_1 * math.pi / 8.0 + k_2 * 0.2)
+    for r in (nl, prop):
+        assert r.front_steer_cmd_rad[1] == pytest.approx(first, abs=1e-6)
+    settle = [_last_outside_band(r.time_s, r.offset_m, SETTLE_BAND_M) for r in (nl, prop)]
+    # section 7.2.3's finding, as the files state it: settles sooner and overshoots less
+    assert settle[0] < 0.6 * settle[1] < 6.0
+    over = [float(np.max(-r.offset_m)) for r in (nl, prop)]  # past zero, from e_d(0) > 0
+    assert 0.0 < over[0] < 0.5 * over[1]
