@@ -224,3 +224,40 @@ def test_fig7_7_pair_matches_its_descriptions() -> None:
     assert settle[0] < 0.6 * settle[1] < 6.0
     over = [float(np.max(-r.offset_m)) for r in (nl, prop)]  # past zero, from e_d(0) > 0
     assert 0.0 < over[0] < 0.5 * over[1]
+
+
+def _summary(**over) -> dict:
+    base = {
+        "scenario": "x",
+        "controller": "lqr",
+        "plant": "kinematic",
+        "vehicle": "concic3",
+        "status": "completed",
+        "reason": "ran the scenario's full duration",
+        "rms_offset_m": 0.01,
+        "max_abs_offset_m": 0.02,
+        "settling_time_2cm_s": None,
+        "overshoot_m": 0.005,
+        "rms_heading_error_rad": 0.01,
+        "max_abs_heading_error_rad": 0.02,
+        "integral_steer_sq_rad2s": 0.1,
+        "max_abs_lateral_accel_mps2": 0.3,
+        "path_completion": 0.5,
+        "end_time_s": 10.0,
+        "wall_time_s": 1.0,
+        "real_time_factor": 10.0,
+    }
+    return base | over
+
+
+def test_run_summary_text_says_na_and_laps_where_never_and_percent_were_wrong() -> None:
+    """A run starting on the path (the pulse, lane change, figure-eight files) has no
+    overshoot: it printed "overshoot never"; a closed path lapped printed "110.2 % of the path"."""
+    from concic.commands.run import format_summary
+
+    text = format_summary(_summary(overshoot_m=None, path_completion=1.1022))
+    assert "settling to 2 cm never" in text  # None there does mean it never settled
+    assert "overshoot n/a" in text and "overshoot never" not in text
+    assert "1.10 laps of the closed path" in text and "%" not in text
+    assert "50.0 % of the path" in format_summary(_summary())
+    assert "overshoot 5 mm" in format_summary(_summary())

@@ -86,10 +86,19 @@ def execute(scenario: Any, args: argparse.Namespace, note: str | None = None) ->
     return EXIT_FOR_STATUS[result.status]
 
 
-def _fmt(value: Any, unit: str = "", scale: float = 1.0, digits: int = 3) -> str:
+def _fmt(
+    value: Any, unit: str = "", scale: float = 1.0, digits: int = 3, none: str = "never"
+) -> str:
     if value is None:
-        return "never"
+        return none
     return f"{value * scale:.{digits}g}{unit}"
+
+
+def _progress(completion: float) -> str:
+    # only a closed path goes past 1: say laps rather than "110 % of the path"
+    if completion > 1.0:
+        return f"{completion:.2f} laps of the closed path"
+    return f"{100 * completion:.1f} % of the path"
 
 
 def format_summary(s: dict[str, Any]) -> str:
@@ -101,13 +110,14 @@ def format_summary(s: dict[str, Any]) -> str:
             f"  offset      rms {_fmt(s['rms_offset_m'], ' mm', 1e3)}, "
             f"max {_fmt(s['max_abs_offset_m'], ' mm', 1e3)}, "
             f"settling to 2 cm {_fmt(s['settling_time_2cm_s'], ' s')}, "
-            f"overshoot {_fmt(s['overshoot_m'], ' mm', 1e3)}",
+            # overshoot is undefined (None) for a run that starts on the path
+            f"overshoot {_fmt(s['overshoot_m'], ' mm', 1e3, none='n/a (started on the path)')}",
             f"  heading     rms {_fmt(s['rms_heading_error_rad'], ' deg', 57.29577951308232)}, "
             f"max {_fmt(s['max_abs_heading_error_rad'], ' deg', 57.29577951308232)}",
             f"  effort      int steer^2 {_fmt(s['integral_steer_sq_rad2s'], ' rad^2 s')}, "
             f"max lateral accel {_fmt(s['max_abs_lateral_accel_mps2'], ' m/s^2')}",
-            f"  progress    {100 * s['path_completion']:.1f} % of the path in "
+            f"  progress    {_progress(s['path_completion'])} in "
             f"{s['end_time_s']:.2f} s simulated, {s['wall_time_s']:.2f} s wall "
-            f"(real-time factor {_fmt(s['real_time_factor'], digits=3)})",
+            f"(real-time factor {_fmt(s['real_time_factor'], digits=3, none='n/a')})",
         ]
     )
