@@ -261,3 +261,30 @@ def test_run_summary_text_says_na_and_laps_where_never_and_percent_were_wrong() 
     assert "1.10 laps of the closed path" in text and "%" not in text
     assert "50.0 % of the path" in format_summary(_summary())
     assert "overshoot 5 mm" in format_summary(_summary())
+
+
+def test_run_refuses_an_out_root_under_a_file_in_one_line(tmp_path: Path, capsys) -> None:
+    from concic.cli import main
+
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a folder")
+    scen = str(SCEN / "fig7_7_nonlinear.toml")
+    argv = ["run", scen, "--set", "simulation.duration_s=0.2", "--no-figures"]
+    assert main([*argv, "--out", str(blocker / "runs")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--out" in err[0] and str(blocker) in err[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file"]  # nothing written
+    assert blocker.read_text() == "not a folder"
+
+
+@pytest.mark.parametrize("content", [b"", b"garbage, not a recording\n"])
+def test_replay_refuses_an_unreadable_rrd_in_one_line(tmp_path: Path, capsys, content) -> None:
+    from concic.cli import main
+
+    rrd = tmp_path / "run.rrd"
+    rrd.write_bytes(content)
+    for extra in ([], ["--summary"], ["--table", str(tmp_path / "out.csv")]):
+        assert main(["replay", str(tmp_path), *extra]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and str(rrd) in err[0] and "not a readable" in err[0]
+    assert not (tmp_path / "out.csv").exists()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import subprocess
+from typing import Any
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -26,6 +27,25 @@ def _run(args: argparse.Namespace) -> int:
     from concic import replay
 
     rrd = replay.resolve_rrd(args.target)
+    try:
+        return _replay(args, rrd)
+    except RuntimeError as err:
+        # rerun's reader: "Failed to read RRD file at PATH: WHY" for an empty, foreign or
+        # truncated file; one line naming the file, not a traceback
+        text = str(err)
+        if not text.startswith("Failed to read RRD file"):
+            raise
+        from concic.errors import InputError
+
+        why = text.split(f"{rrd}: ", 1)[-1]
+        raise InputError(
+            str(rrd), "RUN_DIR|RRD", f"not a readable rerun recording ({why})"
+        ) from None
+
+
+def _replay(args: argparse.Namespace, rrd: Any) -> int:
+    from concic import replay
+
     if args.table:
         out = replay.export_table(rrd, args.table)
         table = replay.series_table(rrd)

@@ -65,6 +65,7 @@ def execute(scenario: Any, args: argparse.Namespace, note: str | None = None) ->
     from concic.runner import run_scenario
 
     out = args.out if args.out is not None else scenario.output_dir
+    check_out_root(out)
     result = run_scenario(
         scenario,
         out_dir=out,
@@ -84,6 +85,23 @@ def execute(scenario: Any, args: argparse.Namespace, note: str | None = None) ->
         print(f"wrote {result.run_dir}/")
         print(f"replay: concic replay {result.run_dir}")
     return EXIT_FOR_STATUS[result.status]
+
+
+def check_out_root(out: str) -> None:
+    """Refuse an output root that cannot hold run folders, before anything runs or is
+    written (else the run dies in mkdir with a traceback)."""
+    import os
+    from pathlib import Path
+
+    from concic.errors import InputError
+
+    probe = Path(out).absolute()
+    while not probe.exists() and probe.parent != probe:
+        probe = probe.parent  # the nearest existing ancestor is where mkdir would start
+    if not probe.is_dir():
+        raise InputError("--out", "DIR", f"{probe} is a file, not a folder; give a folder")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise InputError("--out", "DIR", f"cannot create run folders in {probe} (not writable)")
 
 
 def _fmt(
