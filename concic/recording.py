@@ -160,6 +160,39 @@ def geometry_from_mujoco(model, vehicle) -> VehicleGeometry | None:
     )
 
 
+def _scalar_rows(descriptor, block: np.ndarray, offsets_cache: dict) -> _ListColumn:
+    """A component column of one list of ``block.shape[1]`` scalars per row.
+
+    Built straight as an arrow list array over the block's memory: rerun's
+    ``Scalars.columns(...).partition(...)`` copies the values twice more and
+    derives the same offsets from per-row lengths in Python on every call.
+    ``offsets_cache`` keeps the offsets of each block shape across calls.
+    """
+    import pyarrow as pa
+
+    rows, width = block.shape
+    offsets = offsets_cache.get((rows, width))
+    if offsets is None:
+        offsets = pa.array(np.arange(0, (rows + 1) * width, width, dtype=np.int32))
+        offsets_cache[(rows, width)] = offsets
+    values = pa.array(block.reshape(-1))  # a view: C-contiguous float64, no copy
+    return _ListColumn(descriptor, pa.ListArray.from_arrays(offsets, values))
+
+
+def _vectors(descriptor, values: np.ndarray) -> _ListColumn:
+    """One fixed-size float32 vector per row (translations, quaternions, positions), the
+    arrow type rerun's ``Transform3D.columns`` / ``Points3D.columns`` build, without their
+    per-call conversions."""
+    import pyarrow as pa
+
+    rows, width = values.shape
+    flat = pa.array(np.ascontiguousarray(values, dtype=np.float32).reshape(-1))
+    item = pa.list_(pa.field("item", pa.float32(), nullable=False), width)
+    vectors = pa.FixedSizeListArray.from_arrays(flat, type=item)
+    offsets = pa.array(np.arange(rows + 1, dtype=np.int32))
+    return _ListColumn(descriptor, pa.ListArray.from_arrays(offsets, vectors))
+
+
 @dataclass(frozen=True)
 class _ListColumn:
     """A ready arrow column for ``send_columns`` (rerun's ``ComponentBatchLike`` protocol)."""
@@ -293,25 +326,9 @@ class RunRecorder:
             block = np.empty((n, len(columns)))
             for j, column in enumerate(columns):
                 block[:, j] = column
-            self.rec.send_columns(path, indexes=[index], columns=[self._rows(descriptor, block)])
-
-    def _rows(self, descriptor, block: np.ndarray) -> _ListColumn:
-        """A component column of one list of ``block.shape[1]`` scalars per row.
-
-        Built straight as an arrow list array over the block's memory: rerun's
-        ``Scalars.columns(...).partition(...)`` copies the values twice more and
-        derives the same offsets from per-row lengths in Python on every call.
-        """
-        import pyarrow as pa
-
-        rows, width = block.shape
-        key = (rows, width)
-        offsets = self._offset_cache.get(key)
-        if offsets is None:
-            offsets = pa.array(np.arange(0, (rows + 1) * width, width, dtype=np.int32))
-            self._offset_cache[key] = offsets
-        values = pa.array(block.reshape(-1))  # a view: C-contiguous float64, no copy
-        return _ListColumn(descriptor, pa.ListArray.from_arrays(offsets, values))
+            self.rec.send_columns(
+                path, indexes=[index], columns=[_scalar_rows(descriptor, block, self._offset_cache)]
+            )
 
     def send_frames(self, times_s: np.ndarray, signals: np.ndarray, names: Sequence[str]) -> None:
         """Send 3D frames, decimated to ``record_3d_hz``, from a block of plant signals."""
@@ -333,30 +350,32 @@ class RunRecorder:
             return rows[:, col[name]] if name in col else np.zeros(len(rows))
 
         index = [rr.TimeColumn(TIMELINE, duration=t)]
+        tf, points = rr.Transform3D, rr.Points3D
+
+        def transform(entity: str, translation: np.ndarray, quaternion: np.ndarray) -> None:
+            self.rec.send_columns(
+                entity,
+                indexes=index,
+                columns=[
+                    _vectors(tf.descriptor_translation(), translation),
+                    _vectors(tf.descriptor_quaternion(), quaternion),
+                ],
+            )
+
         x, y, yaw = sig("x_m"), sig("y_m"), sig("yaw_rad")
         translation = np.column_stack([x, y, np.zeros_like(x)])
-        self.rec.send_columns(
-            "world/vehicle",
-            indexes=index,
-            columns=rr.Transform3D.columns(translation=translation, quaternion=_quat_z(yaw)),
-        )
+        transform("world/vehicle", translation, _quat_z(yaw))
+        translation[:, 2] = 0.004  # the trace just above the path line
         self.rec.send_columns(
             "world/trace",
             indexes=index,
-            columns=rr.Points3D.columns(positions=translation + np.array([0.0, 0.0, 0.004])),
+            columns=[_vectors(points.descriptor_positions(), translation)],
         )
         geo = self.geometry
         assert geo is not None
         # phi > 0 leans the body toward +W (equations.md): a negative rotation about +U.
-        roll_q = _quat_x(-sig("roll_rad"))
-        self.rec.send_columns(
-            "world/vehicle/body",
-            indexes=index,
-            columns=rr.Transform3D.columns(
-                translation=np.tile([0.0, 0.0, geo.roll_axis_height_m], (len(t), 1)),
-                quaternion=roll_q,
-            ),
-        )
+        roll_axis = np.broadcast_to([0.0, 0.0, geo.roll_axis_height_m], (len(t), 3))
+        transform("world/vehicle/body", roll_axis, _quat_x(-sig("roll_rad")))
         u, w, omega = sig("forward_speed_mps"), sig("lateral_speed_mps"), sig("yaw_rate_radps")
         for wheel in geo.wheels:
             if wheel.steer_signal is not None:
@@ -369,12 +388,8 @@ class RunRecorder:
                 )
             else:
                 angle = np.zeros(len(t))
-            pos = np.tile([wheel.x_m, wheel.y_m, wheel.radius_m], (len(t), 1))
-            self.rec.send_columns(
-                f"world/vehicle/wheels/{wheel.name}",
-                indexes=index,
-                columns=rr.Transform3D.columns(translation=pos, quaternion=_quat_z(angle)),
-            )
+            pos = np.broadcast_to([wheel.x_m, wheel.y_m, wheel.radius_m], (len(t), 3))
+            transform(f"world/vehicle/wheels/{wheel.name}", pos, _quat_z(angle))
 
     def close(self) -> None:
         if self._closed:

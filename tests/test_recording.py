@@ -171,3 +171,36 @@ def test_diffdrive_recording_holds_the_wheel_speed_commands(tmp_path: Path) -> N
     np.testing.assert_allclose(
         run.signal("forward_speed_mps")[rows], 0.5 * v.wheel_radius_m * (left + right), rtol=1e-6
     )
+
+
+def test_fast_columns_are_the_arrays_reruns_own_builders_make() -> None:
+    """The recorder builds its arrow columns directly; they must be what rerun's
+    ``Scalars.columns().partition()`` / ``Transform3D.columns`` / ``Points3D.columns`` make
+    (same type, nullability and values), so the viewer reads them as its own."""
+    import rerun as rr
+
+    from concic.recording import _scalar_rows, _vectors
+
+    rng = np.random.default_rng(7)
+    block = rng.standard_normal((40, 4))
+    mine = _scalar_rows(rr.Scalars.descriptor_scalars(), block, {}).as_arrow_array()
+    (theirs,) = rr.Scalars.columns(scalars=block.ravel()).partition(np.full(40, 4))
+    assert mine.equals(theirs.as_arrow_array())
+    xyz, quat = rng.standard_normal((9, 3)), rng.standard_normal((9, 4))
+    translation, rotation = rr.Transform3D.columns(translation=xyz, quaternion=quat)
+    assert (
+        _vectors(translation.component_descriptor(), xyz)
+        .as_arrow_array()
+        .equals(translation.as_arrow_array())
+    )
+    assert (
+        _vectors(rotation.component_descriptor(), quat)
+        .as_arrow_array()
+        .equals(rotation.as_arrow_array())
+    )
+    (positions,) = rr.Points3D.columns(positions=xyz)
+    assert (
+        _vectors(rr.Points3D.descriptor_positions(), xyz)
+        .as_arrow_array()
+        .equals(positions.as_arrow_array())
+    )
