@@ -1,9 +1,11 @@
 """Each shipped scenario does what its description says, checked against closed forms.
 
-The thesis cases (nonlinear3) are covered in test_scenario.py; these run the
-shipped files on their own plant (MuJoCo), unrecorded, and compare the run
-with numbers computed here independently: kinematic turning geometry, linear
-tyre slip, the Archimedean spiral's curvature, force balance.
+The MuJoCo files run on their own plant, unrecorded, against numbers computed
+here independently: kinematic turning geometry, linear tyre slip, the
+Archimedean spiral's curvature, force balance. The thesis files (nonlinear3)
+are checked against section 7.2.3's findings (test_scenario.py has the IAE
+and g = 2.0 checks). Last, CLI output and refusals found by running the
+shipped files end to end.
 """
 
 from __future__ import annotations
