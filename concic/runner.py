@@ -73,6 +73,15 @@ class SpeedReference:
             pts = np.asarray(spec.points, dtype=float)
             self._x, self._vals = pts[:, 0], pts[:, 1]
 
+    def start(self, speed_mps: float) -> None:
+        """Seed the rate limiter with the vehicle's initial speed.
+
+        Without it the limiter starts at its first target, so a vehicle that
+        starts slower than the regulated speed is commanded a step to it (and
+        its speed loop accelerates well past the acceleration bound).
+        """
+        self._limiter.reset(speed_mps)
+
     def target(self, t_s: float, s_m: float) -> float:
         from controllers.speed import curvature_speed_limit
 
@@ -607,6 +616,7 @@ def simulate(
     )
     init = scenario.initial
     v0 = init.speed_mps if init.speed_mps is not None else speed_ref.target(0.0, 0.0)
+    speed_ref.start(v0)
     status, reason = "completed", "ran the scenario's full duration"
     wall0 = time.perf_counter()
     try:

@@ -1,0 +1,44 @@
+"""Fixes from a user review of the runner, scenarios, figures and commands, each against a
+closed form or an independent computation."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from concic.runner import run_scenario
+from concic.scenario import load_scenario
+
+SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
+
+
+def test_curvature_speed_ramps_from_the_initial_speed() -> None:
+    """Starting at 0.3 m/s under a 2 m/s curvature-regulated reference, the reference ramps
+    at max_accel_mps2 from the initial speed instead of stepping to 2 m/s.
+
+    The analytic plants' PI speed loop (both poles at -w, w = 4 1/s) follows a ramp of slope
+    a with T(s) = (2w s + w^2)/(s + w)^2: its acceleration peaks at a (1 + e^-2) (the step
+    response's peak) and the speed passes the ramp's end value by a / (e w) (the largest
+    integral of the step response's error); both are the bounds checked, with 10 % for the
+    curve's and rolling resistance's coupling."""
+    scenario = load_scenario(
+        SCENARIOS / "spiral_speed_regulation.toml",
+        ["initial.speed_mps=0.3", "simulation.duration_s=8"],
+        plant="nonlinear3",
+    )
+    spec = scenario.speed
+    a, w = spec.max_accel_mps2, 4.0
+    result = run_scenario(scenario, record=False, figures=False)
+    ref, tc = result.speed_ref_mps, result.control_time_s
+    dt = scenario.simulation.control_dt_s
+    assert ref[0] == pytest.approx(0.3 + a * dt)
+    assert np.max(np.diff(ref) / np.diff(tc)) <= a * (1 + 1e-9)
+    assert np.max(ref) <= spec.max_speed_mps + 1e-12
+    assert ref[-1] == pytest.approx(spec.max_speed_mps)  # it does get there (3.4 s of ramp)
+    v, t = result.signal("forward_speed_mps"), result.time_s
+    accel = np.diff(v) / np.diff(t)
+    assert np.max(accel) <= 1.1 * a * (1.0 + math.exp(-2.0))
+    assert np.max(v) <= spec.max_speed_mps + 1.1 * a / (math.e * w)
