@@ -723,6 +723,24 @@ def settling_time_s(t: np.ndarray, e: np.ndarray, band: float = SETTLE_BAND_M) -
     return float(t[last + 1])
 
 
+def wheel_speed_effort(
+    control_time_s: np.ndarray, wheel_cmd_radps: np.ndarray, end_time_s: float
+) -> float:
+    """Steering effort of a differential drive: integral of (omega_R - omega_L)^2 dt (rad^2/s).
+
+    The wheel-speed difference is what turns a differential drive (yaw rate
+    r (omega_R - omega_L) / (2 d)), as the steering angle turns a steered
+    vehicle, so this is the counterpart of the integral of delta^2. The
+    commands are held between control instants (zero-order hold), so the
+    integral is a sum over the holds; the last one lasts to the run's end.
+    """
+    if len(control_time_s) == 0:
+        return 0.0
+    diff = wheel_cmd_radps[:, 1] - wheel_cmd_radps[:, 0]
+    ends = np.append(control_time_s[1:], max(end_time_s, float(control_time_s[-1])))
+    return float(np.sum(diff**2 * (ends - control_time_s)))
+
+
 def summarize(result: RunResult, revision: str | bool | None = False) -> dict[str, Any]:
     """The run's summary (summary.json): status, error metrics, effort, provenance.
 
@@ -734,10 +752,17 @@ def summarize(result: RunResult, revision: str | bool | None = False) -> dict[st
     e = result.offset_m
     th = result.heading_error_rad
     e0 = float(e[0]) if len(e) else 0.0
-    steer_sq = np.zeros_like(t)
-    for name in ("front_steer_rad", "rear_steer_rad"):
-        if name in result.signal_names:
-            steer_sq = steer_sq + result.signal(name) ** 2
+    steer_effort, wheel_effort = None, None
+    if result._wheel_commanded():
+        wheel_effort = wheel_speed_effort(
+            result.control_time_s, result.wheel_speed_cmd_radps, float(t[-1]) if len(t) else 0.0
+        )
+    else:  # a differential drive has no steering angle: its effort is not 0 but n/a
+        steer_sq = np.zeros_like(t)
+        for name in ("front_steer_rad", "rear_steer_rad"):
+            if name in result.signal_names:
+                steer_sq = steer_sq + result.signal(name) ** 2
+        steer_effort = float(np.trapezoid(steer_sq, t)) if len(t) > 1 else 0.0
     overshoot = None
     if abs(e0) > 1e-9:
         overshoot = float(max(0.0, np.max(-np.sign(e0) * e)))
@@ -759,7 +784,8 @@ def summarize(result: RunResult, revision: str | bool | None = False) -> dict[st
         "max_abs_heading_error_rad": float(np.max(np.abs(th))),
         "settling_time_2cm_s": settling_time_s(t, e),
         "overshoot_m": overshoot,
-        "integral_steer_sq_rad2s": float(np.trapezoid(steer_sq, t)) if len(t) > 1 else 0.0,
+        "integral_steer_sq_rad2s": steer_effort,
+        "integral_wheel_speed_diff_sq_rad2ps": wheel_effort,
         "max_abs_lateral_accel_mps2": float(np.max(np.abs(result.signal("lateral_accel_mps2")))),
         "path_completion": float(completion),
         "wall_time_s": result.wall_time_s,

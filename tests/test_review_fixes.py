@@ -42,3 +42,46 @@ def test_curvature_speed_ramps_from_the_initial_speed() -> None:
     accel = np.diff(v) / np.diff(t)
     assert np.max(accel) <= 1.1 * a * (1.0 + math.exp(-2.0))
     assert np.max(v) <= spec.max_speed_mps + 1.1 * a / (math.e * w)
+
+
+def diffdrive_circle(radius_m: float, speed_mps: float, duration_s: float):
+    from concic.scenario import scenario_from_mapping
+
+    return scenario_from_mapping(
+        {
+            "name": "diffdrive_circle",
+            "plant": "kinematic",
+            "vehicle": {"preset": "diffdrive"},
+            "path": {"shape": "circle", "radius_m": radius_m, "direction": "left"},
+            "speed": {"speed_mps": speed_mps},
+            "controller": {"name": "diffdrive"},
+            "simulation": {"duration_s": duration_s},
+        },
+        "test_review_fixes",
+    )
+
+
+def test_diffdrive_effort_is_the_wheel_speed_difference_not_a_zero_steer() -> None:
+    """On a circle of radius R at V from on the path, Omega = V / R, so the commanded
+    omega_R - omega_L = 2 d V / (R r) throughout and its integral of squares is that squared
+    times the duration; the steering-angle effort is n/a (None), not 0."""
+    from concic.commands.run import format_summary
+
+    radius, speed, duration = 2.0, 0.8, 5.0
+    scenario = diffdrive_circle(radius, speed, duration)
+    v = scenario.vehicle
+    result = run_scenario(scenario, record=False, figures=False)
+    s = result.summary
+    assert s["integral_steer_sq_rad2s"] is None
+    diff = 2.0 * v.half_track_m * speed / (radius * v.wheel_radius_m)
+    assert s["integral_wheel_speed_diff_sq_rad2ps"] == pytest.approx(diff**2 * duration, rel=1e-3)
+    text = format_summary(s)
+    assert "int steer^2 n/a" in text and "(w_R - w_L)^2" in text
+
+    steered = run_scenario(
+        load_scenario(SCENARIOS / "circle.toml", ["simulation.duration_s=1"], plant="kinematic"),
+        record=False,
+        figures=False,
+    )
+    assert steered.summary["integral_wheel_speed_diff_sq_rad2ps"] is None
+    assert steered.summary["integral_steer_sq_rad2s"] > 0.0

@@ -119,6 +119,13 @@ def _progress(completion: float) -> str:
     return f"{100 * completion:.1f} % of the path"
 
 
+def _effort(s: dict[str, Any]) -> str:
+    wheels = s.get("integral_wheel_speed_diff_sq_rad2ps")
+    if wheels is not None:  # a differential drive steers by its wheel-speed difference
+        return f"int steer^2 n/a, int (w_R - w_L)^2 {_fmt(wheels, ' rad^2/s')}"
+    return f"int steer^2 {_fmt(s['integral_steer_sq_rad2s'], ' rad^2 s', none='n/a')}"
+
+
 def format_summary(s: dict[str, Any]) -> str:
     """The summary as a few human lines."""
     return "\n".join(
@@ -132,7 +139,7 @@ def format_summary(s: dict[str, Any]) -> str:
             f"overshoot {_fmt(s['overshoot_m'], ' mm', 1e3, none='n/a (started on the path)')}",
             f"  heading     rms {_fmt(s['rms_heading_error_rad'], ' deg', 57.29577951308232)}, "
             f"max {_fmt(s['max_abs_heading_error_rad'], ' deg', 57.29577951308232)}",
-            f"  effort      int steer^2 {_fmt(s['integral_steer_sq_rad2s'], ' rad^2 s')}, "
+            f"  effort      {_effort(s)}, "
             f"max lateral accel {_fmt(s['max_abs_lateral_accel_mps2'], ' m/s^2')}",
             f"  progress    {_progress(s['path_completion'])} in "
             f"{s['end_time_s']:.2f} s simulated, {s['wall_time_s']:.2f} s wall "
