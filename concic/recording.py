@@ -6,6 +6,18 @@ recorder large blocks, which it sends with ``send_columns``. The file is
 written as the run goes, so an interrupted or diverged run still leaves a
 readable recording.
 
+Where the cost of recording the 45 s demo (45k physics steps, 17 MB) goes
+(bench/bench_recording.py, perf): about 25-35 ms of main-thread CPU (set-up
+and blueprint ~7 ms; ``send_columns`` ~11 ms, mostly rerun generating a row id
+per row; filling the blocks ~6 ms; 3D frames ~5 ms) and 45-55 ms in rerun's
+file-writer thread, which LZ4-compresses and writes every byte (lz4_flex alone
+~27 ms: float64 samples do not compress, but are compressed anyway). The
+columns are therefore built straight as arrow arrays (``_scalar_rows``,
+``_vectors``), equal to what rerun's ``Scalars.columns``/``Transform3D.columns``
+build but without their per-call copies and Python offset arithmetic (which
+cost as much as the send itself), and each entity holds every channel of its
+group so the per-row overhead (row id, time, offset) is paid once per group.
+
 Entity layout (also what ``read_series`` returns):
 
 - ``series/<entity>``: a row of scalars per time at physics (or control) rate,
@@ -365,11 +377,10 @@ class RunRecorder:
         x, y, yaw = sig("x_m"), sig("y_m"), sig("yaw_rad")
         translation = np.column_stack([x, y, np.zeros_like(x)])
         transform("world/vehicle", translation, _quat_z(yaw))
-        translation[:, 2] = 0.004  # the trace just above the path line
+        # a new array, not an edit: rerun may still be encoding what it was handed
+        trace = translation + np.array([0.0, 0.0, 0.004])  # just above the path line
         self.rec.send_columns(
-            "world/trace",
-            indexes=index,
-            columns=[_vectors(points.descriptor_positions(), translation)],
+            "world/trace", indexes=index, columns=[_vectors(points.descriptor_positions(), trace)]
         )
         geo = self.geometry
         assert geo is not None

@@ -204,3 +204,20 @@ def test_fast_columns_are_the_arrays_reruns_own_builders_make() -> None:
         .as_arrow_array()
         .equals(positions.as_arrow_array())
     )
+
+
+def test_arrays_changed_after_sending_do_not_change_the_recording(tmp_path: Path) -> None:
+    """rerun encodes and writes in its own threads, after send_columns returns; the runner
+    reuses its buffers, so what the recorder hands over must not alias them."""
+    rec = RunRecorder(tmp_path / "r.rrd", recording_name="x")
+    t = np.arange(2000) * 0.001
+    values = np.sin(7.0 * t)
+    expected = values.copy()
+    rec.send_series({"a/x": (t, values), "a/y": (t, 2.0 * values)})
+    values[:] = np.nan  # before rerun's writer has run, on a busy machine
+    t[:] = 0.0
+    rec.close()
+    read = read_series(tmp_path / "r.rrd")
+    np.testing.assert_array_equal(read["a/x"][1], expected)
+    np.testing.assert_array_equal(read["a/y"][1], 2.0 * expected)
+    np.testing.assert_allclose(read["a/x"][0], np.arange(2000) * 0.001, rtol=0, atol=1e-9)
