@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from concic import GRAVITY_MPS2
 from concic.errors import InputError
 from concic.vehicles import Layout, Vehicle, resolve_vehicle
 
@@ -501,22 +502,63 @@ def _check_controller_fits(source: str, spec: ControllerSpec, vehicle: Vehicle, 
         ) from None
 
 
-def _check_path(source: str, path_spec: Mapping[str, Any], vehicle: Vehicle) -> Any:
-    """Build the path (the shape refuses bad parameters) and check the vehicle can follow it."""
+def _check_path(
+    source: str, path_spec: Mapping[str, Any], vehicle: Vehicle, speed: SpeedSpec | None = None
+) -> Any:
+    """Build the path (the shape refuses bad parameters) and check the vehicle can follow it:
+    no tighter than its minimum turning radius, and (with ``speed``) no faster than its tyres
+    can hold on the tightest curve (``_check_grip``)."""
     path = build_path(path_spec, source)
-    r_min = vehicle.min_turning_radius_m
-    if r_min <= 0.0:
-        return path
     # curvature is linear between the path's nodes, so its extreme sits on a node
-    kappa_max = float(np.max(np.abs(path.curvature_per_m)))
-    if kappa_max * r_min > 1.0 + 1e-9:
+    kappa_max = float(np.max(np.abs(path.curvature_per_m))) if len(path.curvature_per_m) else 0.0
+    r_min = vehicle.min_turning_radius_m
+    if r_min > 0.0 and kappa_max * r_min > 1.0 + 1e-9:
         raise InputError(
             source,
             "path",
             f"tightest radius {1.0 / kappa_max:.3g} m is below the minimum turning radius "
             f"of {vehicle.name} ({r_min:.3g} m); allowed: radii >= {r_min:.3g} m",
         )
+    if speed is not None:
+        _check_grip(source, speed, vehicle, kappa_max)
     return path
+
+
+def _check_grip(source: str, speed: SpeedSpec, vehicle: Vehicle, kappa_max: float) -> None:
+    """Refuse a speed whose steady lateral acceleration V^2 kappa on the tightest curve
+    exceeds the friction limit mu g. The plants' linear tyres never saturate, so such a
+    run would "complete" with a large offset where a real vehicle skids: refuse it.
+
+    Constant speed: V^2 kappa_max <= mu g. Curvature-regulated speed: its own bound
+    ``max_lateral_accel_mps2`` <= mu g, and the floor ``min_speed_mps`` must also satisfy
+    the constant-speed rule (the regulator never goes below it). A profile is left to the
+    user (its speed may be low exactly where the path is tight).
+    """
+    mu_g = vehicle.tyre_friction_coefficient * GRAVITY_MPS2
+    where = f"tyre_friction_coefficient {vehicle.tyre_friction_coefficient:g} of {vehicle.name}"
+    if speed.mode == "curvature":
+        if speed.max_lateral_accel_mps2 > mu_g * (1 + 1e-9):
+            raise InputError(
+                source,
+                "speed.max_lateral_accel_mps2",
+                f"{speed.max_lateral_accel_mps2:g} m/s^2 exceeds mu g = {mu_g:.3g} m/s^2 "
+                f"({where}); allowed: <= {mu_g:.3g}",
+            )
+        checked = ("speed.min_speed_mps", speed.min_speed_mps)
+    elif speed.mode == "constant":
+        checked = ("speed.speed_mps", speed.speed_mps)
+    else:
+        return
+    field_name, v = checked
+    if kappa_max > 0.0 and v * v * kappa_max > mu_g * (1 + 1e-9):
+        v_allowed = math.sqrt(mu_g / kappa_max)
+        raise InputError(
+            source,
+            field_name,
+            f"{v:g} m/s needs V^2 kappa = {v * v * kappa_max:.3g} m/s^2 on the tightest curve "
+            f"(radius {1.0 / kappa_max:.3g} m), above mu g = {mu_g:.3g} m/s^2 ({where}); "
+            f"allowed: <= {v_allowed:.3g} m/s",
+        )
 
 
 # --- entry points --------------------------------------------------------------------
@@ -634,7 +676,7 @@ def scenario_from_mapping(
 
     if check_refs:
         check_controller(controller, source)
-        path = _check_path(source, path_spec, vehicle)
+        path = _check_path(source, path_spec, vehicle, speed)
         _check_controller_fits(source, controller, vehicle, path)
 
     return Scenario(

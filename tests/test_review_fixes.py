@@ -85,3 +85,50 @@ def test_diffdrive_effort_is_the_wheel_speed_difference_not_a_zero_steer() -> No
     )
     assert steered.summary["integral_wheel_speed_diff_sq_rad2ps"] is None
     assert steered.summary["integral_steer_sq_rad2s"] > 0.0
+
+
+def test_overspeed_on_the_tightest_curve_is_refused(tmp_path: Path, capsys) -> None:
+    """V^2 / R above mu g: a 0.45 m circle at 2 m/s needs 8.9 m/s^2, concic3's tyres give
+    0.8 g = 7.85 m/s^2, so speeds up to sqrt(mu g R) = 1.879 m/s load and faster ones are
+    refused naming speed.speed_mps and that maximum; the CLI exits 2 and writes nothing."""
+    from concic import GRAVITY_MPS2
+    from concic.cli import main
+    from concic.errors import InputError
+
+    circle = SCENARIOS / "circle.toml"
+    radius = 0.45
+    mu = load_scenario(circle).vehicle.tyre_friction_coefficient
+    v_max = math.sqrt(mu * GRAVITY_MPS2 * radius)
+    load_scenario(circle, [f"path.radius_m={radius}", f"speed.speed_mps={0.995 * v_max}"])
+    with pytest.raises(InputError) as err:
+        load_scenario(circle, [f"path.radius_m={radius}", f"speed.speed_mps={1.005 * v_max}"])
+    assert err.value.field == "speed.speed_mps"
+    assert f"<= {v_max:.3g} m/s" in err.value.message
+
+    out = tmp_path / "out"
+    argv = ["run", str(circle), "--set", f"path.radius_m={radius}", "--set", "speed.speed_mps=2"]
+    assert main([*argv, "--out", str(out)]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and "speed.speed_mps" in lines[0] and "1.88 m/s" in lines[0]
+    assert not out.exists()
+
+
+def test_curvature_speed_checks_its_own_bound_against_mu_g() -> None:
+    """A curvature-regulated speed holds V^2 kappa <= max_lateral_accel_mps2, so that bound
+    (not max_speed_mps) is what must stay below mu g; 2 m/s on the spiral's 1.43 m radius end
+    is allowed because the regulator slows down there."""
+    from concic import GRAVITY_MPS2
+    from concic.errors import InputError
+
+    spiral = SCENARIOS / "spiral_speed_regulation.toml"
+    scenario = load_scenario(spiral, ["speed.max_speed_mps=5.0"])
+    mu_g = scenario.vehicle.tyre_friction_coefficient * GRAVITY_MPS2
+    assert 5.0**2 / 1.43 > mu_g  # constant 5 m/s would be refused on this path
+    load_scenario(spiral, [f"speed.max_lateral_accel_mps2={0.99 * mu_g}"])
+    with pytest.raises(InputError) as err:
+        load_scenario(spiral, [f"speed.max_lateral_accel_mps2={1.01 * mu_g}"])
+    assert err.value.field == "speed.max_lateral_accel_mps2"
+    # the regulator's floor is held on the tightest curve too
+    with pytest.raises(InputError) as err:
+        load_scenario(spiral, ["speed.min_speed_mps=4.0", "speed.max_speed_mps=5.0"])
+    assert err.value.field == "speed.min_speed_mps"
