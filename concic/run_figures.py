@@ -1,7 +1,8 @@
 """Figures of one run, drawn like the thesis's figures 7.3-7.7 (matplotlib, Agg).
 
-``offset.png``, ``orientation_error.png`` and ``steering.png`` against time
-(figure 7.7 a-c), and ``trajectory.png``: the path and the trace in the plane.
+``offset.png``, ``orientation_error.png`` and ``steering.png`` (``wheel_speeds.png``
+for a differential drive) against time (figure 7.7 a-c), ``speed.png``, and
+``trajectory.png``: the path and the trace in the plane, with the offset along the path.
 """
 
 from __future__ import annotations
@@ -42,39 +43,83 @@ def _save(fig: Any, path: Path) -> Path:
 
 def write_figures(result: Any, run_dir: Path) -> list[Path]:
     """Write the run's figures into ``run_dir``; returns their paths."""
+    return [_save(fig, run_dir / name) for name, fig in build_figures(result).items()]
+
+
+def _along_path_m(result: Any) -> np.ndarray:
+    """Arc length progressed from the start, unwrapped over the laps of a closed path."""
+    s = np.asarray(result.s_m, dtype=float)
+    if not result.path_closed or len(s) < 2:
+        return s
+    length = result.path_length_m
+    ds = np.remainder(np.diff(s) + 0.5 * length, length) - 0.5 * length
+    return s[0] + np.concatenate([[0.0], np.cumsum(ds)])
+
+
+def build_figures(result: Any) -> dict[str, Any]:
+    """The run's figures by file name (matplotlib Figures, not yet saved).
+
+    ``offset.png``, ``orientation_error.png``; ``steering.png`` (steering
+    angles) for a steered vehicle or ``wheel_speeds.png`` (commanded and
+    actual drive-wheel speeds) for a differential drive, which has no steering
+    angle; ``speed.png`` (reference, command and actual forward speed); and
+    ``trajectory.png``: the path and trace in the plane above the offset
+    against distance along the path, since at equal aspect a few centimetres
+    of offset on a path metres long cannot be seen.
+    """
+    from concic.vehicles import Layout
+
     t = result.time_s
     label = f"{result.scenario.controller.name} on {result.scenario.plant}"
-    out = []
+    out: dict[str, Any] = {}
 
     fig, ax = _figure(f"Offset e_d ({result.scenario.name})", "offset e_d (m)")
     ax.plot(t, result.offset_m, label=label)
     ax.axhline(0.0, color="k", lw=0.6)
     _legend(ax)
-    out.append(_save(fig, run_dir / "offset.png"))
+    out["offset.png"] = fig
 
     fig, ax = _figure("Orientation error e_theta", "e_theta (rad)")
     ax.plot(t, result.heading_error_rad, label=label)
     ax.axhline(0.0, color="k", lw=0.6)
     _legend(ax)
-    out.append(_save(fig, run_dir / "orientation_error.png"))
+    out["orientation_error.png"] = fig
 
-    fig, ax = _figure("Steering angle", "steering angle (rad)")
-    for name, style in (("front_steer_rad", "-"), ("rear_steer_rad", "--")):
-        if name in result.signal_names:
-            values = result.signal(name)
-            if np.any(values != 0.0):
-                ax.plot(t, values, style, label=name.replace("_steer_rad", ""))
-    if "wheel_speed_radps/drive_left" in result.signal_names:
-        ax.set_ylabel("wheel speed (rad/s)")
-        for w in ("drive_left", "drive_right"):
-            ax.plot(t, result.signal(f"wheel_speed_radps/{w}"), label=w)
-    ax.axhline(0.0, color="k", lw=0.6)
+    if result.scenario.vehicle.layout is Layout.DIFFDRIVE:
+        fig, ax = _figure("Drive wheel speeds", "wheel speed (rad/s)")
+        tc = result.control_time_s
+        for j, side in enumerate(("left", "right")):
+            name = f"wheel_speed_radps/drive_{side}"
+            if name in result.signal_names:
+                ax.plot(t, result.signal(name), label=f"{side} actual")
+            ax.step(
+                tc, result.wheel_speed_cmd_radps[:, j], "--", where="post", label=f"{side} command"
+            )
+        _legend(ax)
+        out["wheel_speeds.png"] = fig
+    else:
+        fig, ax = _figure("Steering angle", "steering angle (rad)")
+        for name, style in (("front_steer_rad", "-"), ("rear_steer_rad", "--")):
+            if name in result.signal_names:
+                values = result.signal(name)
+                if np.any(values != 0.0):
+                    ax.plot(t, values, style, label=name.replace("_steer_rad", ""))
+        ax.axhline(0.0, color="k", lw=0.6)
+        _legend(ax)
+        out["steering.png"] = fig
+
+    fig, ax = _figure("Forward speed", "speed (m/s)")
+    ax.plot(t, result.signal("forward_speed_mps"), label="actual")
+    ax.plot(t, result.speed_cmd_mps, "--", label="command")
+    ax.step(result.control_time_s, result.speed_ref_mps, ":", where="post", label="reference")
     _legend(ax)
-    out.append(_save(fig, run_dir / "steering.png"))
+    out["speed.png"] = fig
 
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6.0, 6.0), dpi=110)
+    fig, (ax, ax_s) = plt.subplots(
+        2, 1, figsize=(6.0, 8.0), dpi=110, gridspec_kw={"height_ratios": (3, 1)}
+    )
     ax.plot(result.path_xy[:, 0], result.path_xy[:, 1], "--", color="tab:blue", label="path")
     ax.plot(result.signal("x_m"), result.signal("y_m"), color="tab:red", label="trace (CG)")
     ax.plot(result.signal("x_m")[:1], result.signal("y_m")[:1], "o", color="tab:red")
@@ -84,7 +129,13 @@ def write_figures(result: Any, run_dir: Path) -> list[Path]:
     ax.set_title(f"Path and trace ({result.status})")
     ax.grid(True, alpha=0.3)
     _legend(ax)
-    out.append(_save(fig, run_dir / "trajectory.png"))
+    ax_s.plot(_along_path_m(result), 1e3 * result.offset_m, color="tab:red")
+    ax_s.axhline(0.0, color="tab:blue", ls="--", lw=0.8)
+    ax_s.set_xlabel("distance along the path s (m)")
+    ax_s.set_ylabel("offset e_d (mm)")
+    ax_s.set_title("Offset along the path (left of the path > 0)")
+    ax_s.grid(True, alpha=0.3)
+    out["trajectory.png"] = fig
     return out
 
 

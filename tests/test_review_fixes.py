@@ -132,3 +132,56 @@ def test_curvature_speed_checks_its_own_bound_against_mu_g() -> None:
     with pytest.raises(InputError) as err:
         load_scenario(spiral, ["speed.min_speed_mps=4.0", "speed.max_speed_mps=5.0"])
     assert err.value.field == "speed.min_speed_mps"
+
+
+def _titles(fig) -> list[str]:
+    return [a.get_title() for a in fig.axes]
+
+
+def test_figures_name_what_they_plot_and_show_speed_and_offset_along_the_path() -> None:
+    """A diffdrive run has no steering angle: its wheel-speed figure says so in its name,
+    title and axis. Every run gets a speed figure (actual forward speed and command) and an
+    offset-along-path panel under the trace, scaled to the offset (a 3 cm offset on a 14 m
+    straight is a 2 mm band at the plane's equal aspect)."""
+    import matplotlib.pyplot as plt
+
+    from concic.run_figures import build_figures
+    from concic.scenario import scenario_from_mapping
+
+    diff = run_scenario(diffdrive_circle(2.0, 0.8, 2.0), record=False, figures=False)
+    figs = build_figures(diff)
+    assert "steering.png" not in figs and "wheel_speeds.png" in figs
+    ax = figs["wheel_speeds.png"].axes[0]
+    assert "wheel" in ax.get_title().lower() and "rad/s" in ax.get_ylabel()
+    assert "steer" not in ax.get_title().lower()
+    plt.close("all")
+
+    straight = scenario_from_mapping(
+        {
+            "name": "straight_offset",
+            "plant": "kinematic",
+            "vehicle": {"preset": "concic3"},
+            "path": {"shape": "line", "length_m": 14.0},
+            "speed": {"speed_mps": 1.0},
+            "initial": {"offset_m": 0.03},
+            "controller": {"name": "proportional"},
+            "simulation": {"duration_s": 12.0},
+        },
+        "test_review_fixes",
+    )
+    run = run_scenario(straight, record=False, figures=False)
+    figs = build_figures(run)
+    assert "steering.png" in figs and "wheel_speeds.png" not in figs
+    speed_ax = figs["speed.png"].axes[0]
+    lines = {ln.get_label(): ln for ln in speed_ax.get_lines()}
+    assert np.allclose(lines["actual"].get_ydata(), run.signal("forward_speed_mps"))
+    assert np.allclose(lines["command"].get_ydata()[1:], 1.0)  # the constant reference
+    plane, along = figs["trajectory.png"].axes
+    x0, x1 = plane.get_xlim()
+    assert x1 - x0 >= 12.0  # the plane shows the whole straight ...
+    lo, hi = along.get_ylim()
+    assert "mm" in along.get_ylabel() and "path" in along.get_xlabel()
+    assert hi - lo <= 3.0 * 30.0 and hi >= 30.0 * 0.99  # ... and the panel the 30 mm offset
+    s_line = along.get_lines()[0].get_xdata()
+    assert s_line[-1] == pytest.approx(run.travelled_m, rel=1e-9)
+    plt.close("all")
