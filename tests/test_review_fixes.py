@@ -185,3 +185,22 @@ def test_figures_name_what_they_plot_and_show_speed_and_offset_along_the_path() 
     s_line = along.get_lines()[0].get_xdata()
     assert s_line[-1] == pytest.approx(run.travelled_m, rel=1e-9)
     plt.close("all")
+
+
+def test_batch_table_tells_a_g_sweep_apart(tmp_path: Path) -> None:
+    """Every row of the g sweep is the 'nonlinear' law: the table names each scenario and the
+    parameter that differs (g), not k_1 or k_2, which are the same in every file."""
+    from concic.commands.batch import _one, format_table
+
+    files = [SCENARIOS / "g_sweep" / f"g{g}.toml" for g in ("0.3", "1.5")]
+    summaries = [
+        _one(str(f), None, ["simulation.duration_s=0.2"], None, str(tmp_path), False) for f in files
+    ]
+    header, _, *rows = format_table(summaries).splitlines()
+    assert header.split()[:3] == ["scenario", "controller", "params"]
+    assert rows[0].split()[:3] == ["g_sweep_g0.3", "nonlinear", "g=0.3"]
+    assert rows[1].split()[:3] == ["g_sweep_g1.5", "nonlinear", "g=1.5"]
+    assert "k_1" not in format_table(summaries)
+    # runs with the same parameters get no params column; steered runs no wheel-effort one
+    same = format_table([summaries[0], summaries[0]])
+    assert "params" not in same and "int dw^2" not in same

@@ -60,7 +60,19 @@ def _one(
     result = run_scenario(scenario, out_dir=out or scenario.output_dir, figures=figures)
     summary = dict(result.summary)
     summary["run_dir"] = str(result.run_dir)
+    summary["controller_params"] = flat_params(scenario.controller.params)
     return summary
+
+
+def flat_params(params: Any, prefix: str = "") -> dict[str, Any]:
+    """A controller's parameter table with nested tables as dotted keys."""
+    out: dict[str, Any] = {}
+    for key, value in dict(params).items():
+        if isinstance(value, dict):
+            out.update(flat_params(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
 
 
 def run_batch(
@@ -130,18 +142,63 @@ COLUMNS = (
     ("settling_time_2cm_s", "settle s", "{:.2f}"),
     ("overshoot_m", "overshoot mm", "{:.1f}", 1e3),
     ("integral_steer_sq_rad2s", "int d^2", "{:.3g}"),
+    ("integral_wheel_speed_diff_sq_rad2ps", "int dw^2", "{:.3g}"),
     ("max_abs_lateral_accel_mps2", "max a_y", "{:.2f}"),
     ("path_completion", "done %", "{:.0f}", 100.0),
     ("real_time_factor", "RTF", "{:.1f}"),
 )
 
 
+# columns shown even when every run's value is missing (n/a): the steered runs' metrics
+COLUMNS_ALWAYS = frozenset(c[0] for c in COLUMNS) - {"integral_wheel_speed_diff_sq_rad2ps"}
+
+
+def _param_text(value: Any) -> str:
+    if isinstance(value, float):
+        return f"{value:g}"
+    return str(value).replace(" ", "")
+
+
+def differing_params(summaries: list[dict[str, Any]]) -> list[str]:
+    """Per run, the controller parameters that are not the same in every run ("g=0.3").
+
+    A parameter one run sets and another leaves at its default differs too.
+    """
+    tables = [s.get("controller_params") or {} for s in summaries]
+    keys = sorted({k for t in tables for k in t})
+    missing = object()
+    differ = [k for k in keys if len({repr(t.get(k, missing)) for t in tables}) > 1]
+    if not differ:
+        return [""] * len(tables)
+    cells = [" ".join(f"{k}={_param_text(t[k])}" for k in differ if k in t) for t in tables]
+    return [cell or "(defaults)" for cell in cells]
+
+
 def format_table(summaries: list[dict[str, Any]]) -> str:
-    """One row per run, metrics side by side, aligned columns."""
-    rows = [[c[1] for c in COLUMNS]]
-    for s in summaries:
+    """One row per run, metrics side by side, aligned columns.
+
+    The controller parameters that differ between runs (a g sweep of one law) get a
+    ``params`` column after the controller's name; columns no run has a value for (the
+    wheel-speed effort of steered runs only) are left out.
+    """
+    params = differing_params(summaries)
+    columns = list(COLUMNS)
+    if any(params):
+        columns.insert(2, ("_params", "params", "{}"))
+    columns = [
+        c
+        for c in columns
+        if c[0] == "_params"
+        or c[0] in COLUMNS_ALWAYS
+        or any(s.get(c[0]) is not None for s in summaries)
+    ]
+    rows = [[c[1] for c in columns]]
+    for s, param_cell in zip(summaries, params, strict=True):
         row = []
-        for key, _, fmt, *scale in COLUMNS:
+        for key, _, fmt, *scale in columns:
+            if key == "_params":
+                row.append(param_cell)
+                continue
             value = s.get(key)
             if value is None:
                 row.append("-" if key in s or s.get("status") == "failed" else "")
@@ -150,7 +207,7 @@ def format_table(summaries: list[dict[str, Any]]) -> str:
             else:
                 row.append(str(value))
         rows.append(row)
-    widths = [max(len(r[i]) for r in rows) for i in range(len(COLUMNS))]
+    widths = [max(len(r[i]) for r in rows) for i in range(len(columns))]
     lines = ["  ".join(cell.ljust(w) for cell, w in zip(r, widths, strict=True)) for r in rows]
     lines.insert(1, "  ".join("-" * w for w in widths))
     return "\n".join(line.rstrip() for line in lines)
