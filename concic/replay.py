@@ -59,12 +59,20 @@ def rerun_executable() -> str:
     return found
 
 
-def viewer_command(rrd: Path, *, web: bool, port: int = 9090) -> list[str]:
-    """The command line that opens ``rrd`` in the native viewer or serves the web viewer."""
+def viewer_command(
+    rrd: Path, *, web: bool, port: int = 9090, grpc_port: int | None = None
+) -> list[str]:
+    """The command line that opens ``rrd`` in the native viewer or serves the web viewer.
+
+    With ``web``, rerun serves the viewer over HTTP on ``port`` and the recording from its
+    gRPC proxy on ``grpc_port`` (rerun's default 9876 when None).
+    """
     cmd = [rerun_executable()]
     if web:
         # localhost only: a recording is the user's data, not a public service
         cmd += ["--web-viewer", "--bind", "127.0.0.1", "--web-viewer-port", str(port)]
+        if grpc_port is not None:
+            cmd += ["--port", str(grpc_port)]
     cmd.append(str(rrd))
     return cmd
 

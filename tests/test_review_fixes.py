@@ -204,3 +204,73 @@ def test_batch_table_tells_a_g_sweep_apart(tmp_path: Path) -> None:
     # runs with the same parameters get no params column; steered runs no wheel-effort one
     same = format_table([summaries[0], summaries[0]])
     assert "params" not in same and "int dw^2" not in same
+
+
+def _wait_for(predicate, timeout_s: float = 20.0) -> bool:
+    import time
+
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if predicate():
+            return True
+        time.sleep(0.2)
+    return False
+
+
+def _listening(port: int) -> bool:
+    import socket
+
+    with socket.socket() as sock:
+        sock.settimeout(0.5)
+        return sock.connect_ex(("127.0.0.1", port)) == 0
+
+
+def test_two_web_replays_print_urls_that_open_their_recordings(tmp_path: Path) -> None:
+    """The printed address is the viewer page with the recording's gRPC proxy in its url
+    query (the bare address opens an empty viewer), and each replay takes its own free ports:
+    both serve at once, the page over HTTP and the proxy on the port the url names."""
+    import os
+    import re
+    import signal
+    import subprocess
+    import sys
+    import urllib.parse
+    import urllib.request
+
+    run = run_scenario(diffdrive_circle(2.0, 0.8, 0.5), out_dir=tmp_path, figures=False)
+    rrd = run.run_dir / "run.rrd"
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-m", "concic.cli", "replay", str(rrd), "--web"],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            text=True,
+            start_new_session=True,
+        )
+        for _ in range(2)
+    ]
+    try:
+        ports = []
+        for proc in procs:
+            line = proc.stdout.readline()
+            url = re.search(r"http://\S+", line)[0]
+            parsed = urllib.parse.urlsplit(url)
+            assert parsed.hostname == "127.0.0.1"
+            proxy = urllib.parse.parse_qs(parsed.query)["url"][0]
+            match = re.fullmatch(r"rerun\+http://127\.0\.0\.1:(\d+)/proxy", proxy)
+            assert match, proxy
+            ports.append((parsed.port, int(match[1])))
+        assert len({p for pair in ports for p in pair}) == 4  # no clash
+        for web_port, grpc_port in ports:
+            assert _wait_for(lambda p=grpc_port: _listening(p)), grpc_port
+            assert _wait_for(lambda p=web_port: _listening(p)), web_port
+            with urllib.request.urlopen(f"http://127.0.0.1:{web_port}/", timeout=5) as page:
+                assert page.status == 200
+    finally:
+        for proc in procs:
+            try:
+                os.killpg(proc.pid, signal.SIGTERM)
+            except ProcessLookupError:
+                pass
+            proc.wait(timeout=10)
+            proc.stdout.close()

@@ -17,10 +17,52 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("target", metavar="RUN_DIR|RRD", help="a run folder or its run.rrd")
     p.add_argument("--web", action="store_true", help="serve the web viewer on 127.0.0.1")
-    p.add_argument("--port", type=int, default=9090, help="web viewer port (default 9090)")
+    p.add_argument("--port", type=int, default=None, help="web viewer port (default: a free port)")
     p.add_argument("--table", metavar="OUT.csv|OUT.parquet", help="export the time series and exit")
     p.add_argument("--summary", action="store_true", help="print what the recording holds and exit")
     p.set_defaults(handler=_run)
+
+
+def web_viewer_url(web_port: int, grpc_port: int) -> str:
+    """The page that opens the recording: rerun's web viewer pointed at its gRPC proxy.
+
+    The bare viewer address opens an empty viewer; the recording is served by the proxy,
+    named in the ``url`` query as rerun's own log line spells it.
+    """
+    from urllib.parse import quote
+
+    proxy = f"rerun+http://127.0.0.1:{grpc_port}/proxy"
+    return f"http://127.0.0.1:{web_port}/?url={quote(proxy, safe='')}"
+
+
+def free_port(avoid: int | None = None) -> int:
+    """A TCP port free on 127.0.0.1 now (the OS's pick), so two web replays do not clash."""
+    import socket
+
+    while True:
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+            sock.bind(("127.0.0.1", 0))
+            port = sock.getsockname()[1]
+        if port != avoid:
+            return port
+
+
+def checked_port(port: int) -> int:
+    """The user's --port, refused in one line when out of range or taken."""
+    import socket
+
+    from concic.errors import InputError
+
+    if not 1 <= port <= 65535:
+        raise InputError("--port", "PORT", f"must be 1..65535, got {port}")
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        try:
+            sock.bind(("127.0.0.1", port))
+        except OSError:
+            raise InputError(
+                "--port", "PORT", f"127.0.0.1:{port} is in use; leave --port out for a free port"
+            ) from None
+    return port
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -60,9 +102,16 @@ def _replay(args: argparse.Namespace, rrd: Any) -> int:
                 "machine with a display and run `rerun run.rrd`"
             )
         return 0
-    cmd = replay.viewer_command(rrd, web=args.web, port=args.port)
-    if args.web:
-        print(f"serving the web viewer on http://127.0.0.1:{args.port} (Ctrl-C to stop)")
+    if not args.web:
+        cmd = replay.viewer_command(rrd, web=False)
+    else:
+        web_port = free_port() if args.port is None else checked_port(args.port)
+        grpc_port = free_port(avoid=web_port)
+        cmd = replay.viewer_command(rrd, web=True, port=web_port, grpc_port=grpc_port)
+        print(
+            f"serving the web viewer: open {web_viewer_url(web_port, grpc_port)} (Ctrl-C to stop)",
+            flush=True,
+        )
     try:
         return subprocess.call(cmd)
     except KeyboardInterrupt:
