@@ -274,3 +274,16 @@ def test_two_web_replays_print_urls_that_open_their_recordings(tmp_path: Path) -
                 pass
             proc.wait(timeout=10)
             proc.stdout.close()
+
+
+@pytest.mark.parametrize("argv", [["--speeds", "-1:40:20"], ["--speeds=-1:40:20"]])
+def test_loci_negative_speed_is_a_concic_refusal(argv, tmp_path: Path, capsys) -> None:
+    """argparse took '-1:40:20' for an option and stopped with its own usage error; the
+    speed grid is refused by concic in one line, exit 2, nothing written."""
+    from concic.cli import main
+
+    out = tmp_path / "loci"
+    assert main(["loci", "--vehicle", "concic3", *argv, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "speeds must be > 0" in err[0] and "--speeds" in err[0]
+    assert not out.exists()

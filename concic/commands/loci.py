@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import re
 from pathlib import Path
 
 from concic.commands._common import add_out_option, add_vehicle_option, output_dir
@@ -22,7 +23,29 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="speed grid in m/s (default: 0.1 x nominal to max, or past the critical speed)",
     )
     add_out_option(p, "output directory (default runs/loci/<vehicle>)")
+    # argparse takes "-1:40:20" for an option (it only lets plain negative numbers through
+    # as values) and stops with its own usage error; this parser has no option spelt like a
+    # number, so any "-<digit>..." is a value and reaches the concic refusal below
+    if hasattr(p, "_negative_number_matcher"):
+        p._negative_number_matcher = re.compile(r"^-\.?\d")
     p.set_defaults(handler=_run)
+
+
+def parse_speeds(text: str):
+    """``--speeds START:STOP:N``; a speed <= 0 is refused as such before the grid's rules."""
+    from concic import loci
+    from concic.errors import InputError
+
+    head = text.split(":", 1)[0].strip()
+    try:
+        start = float(head)
+    except ValueError:
+        start = None
+    if start is not None and not start > 0.0:
+        raise InputError(
+            "--speeds", "START", f"speeds must be > 0 m/s, got START = {head} (START:STOP:N)"
+        )
+    return loci.parse_speeds(text)
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -31,7 +54,7 @@ def _run(args: argparse.Namespace) -> int:
 
     vehicle = resolve_vehicle(args.vehicle)
     loci.check_layout(vehicle)
-    speeds = loci.default_speeds(vehicle) if args.speeds is None else loci.parse_speeds(args.speeds)
+    speeds = loci.default_speeds(vehicle) if args.speeds is None else parse_speeds(args.speeds)
     out_dir = output_dir(args.out, Path("runs") / "loci" / vehicle.name)
     pz = loci.pole_zero_loci(vehicle, speeds)
     eig = loci.eigen_loci(vehicle, speeds)
