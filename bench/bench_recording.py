@@ -18,6 +18,13 @@ main one (rerun's batcher, encoder and file writer) beyond what the
 unrecorded run's other threads use, both as a share of the unrecorded run's
 CPU time.
 
+Measured on the shared 2-core machine with other jobs running (load ~1.3),
+11 pairs, before and after the direct arrow columns (recording.py): wall
+x1.055 -> x1.019, CPU x1.079 -> x1.048, recorder CPU 49 + 54 ms -> 32 + 59 ms
+(7.5 % -> 6.1 % of the run's CPU) for 17.4 MB. What is left is rerun's own
+work: a row id per row on the main thread and, in the file writer, an LZ4 pass
+over every byte (float64 samples do not compress) and the write.
+
 The plant is MuJoCo when this install has it (the case the goal is about:
 the cheapest plant per step, so recording weighs most), else nonlinear3.
 """
