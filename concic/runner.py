@@ -741,6 +741,14 @@ def wheel_speed_effort(
     return float(np.sum(diff**2 * (ends - control_time_s)))
 
 
+def time_decimals(dt_s: float) -> int:
+    """Fewest decimals that write the step ``dt_s`` exactly (0.001 -> 3, 0.0025 -> 4)."""
+    for d in range(13):
+        if abs(round(dt_s, d) - dt_s) <= 1e-12 * max(1.0, dt_s):
+            return d
+    return 12
+
+
 def summarize(result: RunResult, revision: str | bool | None = False) -> dict[str, Any]:
     """The run's summary (summary.json): status, error metrics, effort, provenance.
 
@@ -770,11 +778,15 @@ def summarize(result: RunResult, revision: str | bool | None = False) -> dict[st
     if not result.path_closed:
         completion = min(1.0, max(0.0, completion))
     sim_time = float(t[-1]) if len(t) else 0.0
+    # the run's times are whole physics steps; rounding to the step's decimals drops the
+    # float noise of k * dt (22.990000000000002) from the summary, not from the arrays
+    decimals = time_decimals(result.scenario.simulation.physics_dt_s)
+    settling = settling_time_s(t, e)
     summary = {
         "scenario": result.scenario.name,
         "status": result.status,
         "reason": result.reason,
-        "end_time_s": sim_time,
+        "end_time_s": round(sim_time, decimals),
         "plant": result.scenario.plant,
         "controller": result.scenario.controller.name,
         "vehicle": result.scenario.vehicle.name,
@@ -782,7 +794,7 @@ def summarize(result: RunResult, revision: str | bool | None = False) -> dict[st
         "max_abs_offset_m": float(np.max(np.abs(e))),
         "rms_heading_error_rad": float(np.sqrt(np.mean(th**2))),
         "max_abs_heading_error_rad": float(np.max(np.abs(th))),
-        "settling_time_2cm_s": settling_time_s(t, e),
+        "settling_time_2cm_s": None if settling is None else round(settling, decimals),
         "overshoot_m": overshoot,
         "integral_steer_sq_rad2s": steer_effort,
         "integral_wheel_speed_diff_sq_rad2ps": wheel_effort,

@@ -287,3 +287,34 @@ def test_loci_negative_speed_is_a_concic_refusal(argv, tmp_path: Path, capsys) -
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "speeds must be > 0" in err[0] and "--speeds" in err[0]
     assert not out.exists()
+
+
+def test_summary_times_are_whole_physics_steps_without_float_noise(tmp_path: Path) -> None:
+    """102 steps of 1 ms end at 102 * 0.001 = 0.10200000000000001 in float arithmetic; the
+    arrays keep that, summary.json writes 0.102 (the step's resolution)."""
+    import json
+
+    from concic.scenario import scenario_from_mapping
+
+    scenario = scenario_from_mapping(
+        {
+            "name": "noise",
+            "plant": "kinematic",
+            "vehicle": {"preset": "concic3"},
+            "path": {"shape": "line", "length_m": 14.0},
+            "speed": {"speed_mps": 1.0},
+            "initial": {"offset_m": 0.0205, "heading_error_rad": -0.05},
+            "controller": {"name": "proportional"},
+            "simulation": {"duration_s": 0.102, "physics_dt_s": 0.001, "control_dt_s": 0.001},
+        },
+        "test_review_fixes",
+    )
+    run = run_scenario(scenario, out_dir=tmp_path, record=False, figures=False)
+    assert repr(float(run.time_s[-1])) == repr(102 * 0.001) != "0.102"  # the noise is real
+    text = (run.run_dir / "summary.json").read_text()
+    assert '"end_time_s": 0.102,' in text
+    written = json.loads(text)
+    for key in ("end_time_s", "settling_time_2cm_s"):
+        value = written[key]
+        assert value is not None and value == round(value, 3), (key, value)
+        assert abs(value / 0.001 - round(value / 0.001)) < 1e-9  # a whole number of steps
