@@ -9,7 +9,7 @@ readable recording.
 Where the cost of recording the 45 s demo (45k physics steps, 17 MB) goes
 (bench/bench_recording.py, perf): about 25-35 ms of main-thread CPU (set-up
 and blueprint ~7 ms; ``send_columns`` ~11 ms, mostly rerun generating a row id
-per row; filling the blocks ~6 ms; 3D frames ~5 ms) and 45-55 ms in rerun's
+per row; filling the blocks ~6 ms; 3D frames ~5 ms) and 45-60 ms in rerun's
 file-writer thread, which LZ4-compresses and writes every byte (lz4_flex alone
 ~27 ms: float64 samples do not compress, but are compressed anyway). The
 columns are therefore built straight as arrow arrays (``_scalar_rows``,
