@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 from concic import __version__
@@ -40,6 +41,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    # concic's matrices are at most a few dozen wide: OpenBLAS worker threads only burn CPU
+    # (about 0.13 s a run) and compete with rerun's writer for the second core. Set before
+    # numpy loads (no command imports it at parser time); a user's own setting wins.
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -14,7 +14,7 @@ import pytest
 from rerun.chunk import RrdReader
 
 from concic.recording import RunRecorder, read_series, read_static_text
-from concic.runner import FLUSH_EVERY_S, plant_available, run_scenario
+from concic.runner import FLUSH_EVERY_S, run_scenario
 from concic.scenario import scenario_from_mapping
 from concic.vehicles import PRESETS
 
@@ -134,7 +134,6 @@ def test_channels_of_one_entity_must_share_their_times(tmp_path: Path) -> None:
     rec.close()
 
 
-@pytest.mark.skipif(not plant_available("mujoco"), reason="no MuJoCo plant in this install")
 def test_mujoco_geometry_agrees_with_the_vehicle() -> None:
     from concic.plants import make_plant
     from concic.recording import geometry_from_mujoco

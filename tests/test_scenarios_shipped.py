@@ -16,12 +16,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from concic.runner import SETTLE_BAND_M, plant_available, run_scenario
+from concic.runner import SETTLE_BAND_M, run_scenario
 from concic.scenario import load_scenario
 
 SCEN = Path(__file__).resolve().parents[1] / "scenarios"
-
-needs_mujoco = pytest.mark.skipif(not plant_available("mujoco"), reason="needs the MuJoCo plant")
 
 
 def _run(name: str, *overrides: str):
@@ -35,7 +33,6 @@ def _last_outside_band(t: np.ndarray, e: np.ndarray, band: float) -> float:
     return float(t[out[-1] + 1]) if out.size else 0.0
 
 
-@needs_mujoco
 def test_lateral_pulse_leaves_the_band_and_recovers() -> None:
     r = _run("straight_lateral_pulse.toml")
     (pulse,) = r.scenario.disturbances.pulses
@@ -57,7 +54,6 @@ def test_lateral_pulse_leaves_the_band_and_recovers() -> None:
     assert np.max(np.abs(e[t > back + 2.0])) < 5e-3
 
 
-@needs_mujoco
 def test_circle_steady_offset_and_kinematic_sideslip() -> None:
     """Steady |e_d| < 2 cm (issue 4); body heading lags the tangent by the CG's sideslip,
     asin(b/R) for a front-steered vehicle minus the rear tyre slip angle (linear tyre)."""
@@ -74,7 +70,6 @@ def test_circle_steady_offset_and_kinematic_sideslip() -> None:
     assert np.mean(r.heading_error_rad[steady]) == pytest.approx(expected, rel=0.015)
 
 
-@needs_mujoco
 def test_double_steering_beats_front_steering_with_kinematic_steer_angles() -> None:
     double = _run("double_vs_front/double_steering.toml")
     front = _run("double_vs_front/front_steering.toml")
@@ -103,7 +98,6 @@ def test_double_steering_beats_front_steering_with_kinematic_steer_angles() -> N
             assert tan_f - tan_r == pytest.approx(wheelbase / radius, rel=0.03)
 
 
-@needs_mujoco
 def test_diffdrive_wheel_speeds_follow_the_turning_geometry() -> None:
     r = _run("diffdrive_composite.toml")
     v = r.scenario.vehicle
@@ -119,7 +113,6 @@ def test_diffdrive_wheel_speeds_follow_the_turning_geometry() -> None:
     assert np.max(np.abs(r.offset_m[r.time_s > 5.0])) < 0.015
 
 
-@needs_mujoco
 def test_figure_eight_projection_stays_on_its_branch() -> None:
     r = _run("figure_eight.toml")
     ds = np.diff(r.s_m)
@@ -143,7 +136,6 @@ def _archimedean(r0: float, r1: float, turns: float, n: int = 200_001):
     return s, (rad**2 + 2.0 * c**2) / speed**3
 
 
-@needs_mujoco
 def test_spiral_speed_follows_the_curvature_limit() -> None:
     r = _run("spiral_speed_regulation.toml")
     sc = r.scenario
