@@ -168,19 +168,26 @@ def test_steer_lag_adds_poles_at_minus_one_over_tau():
     assert_allclose(np.sort_complex(eig6), np.sort_complex(expected), rtol=1e-6)
 
 
-def test_steer_modes():
+@pytest.mark.parametrize("speed", [0.2, 1.0, 2.0])
+def test_steer_modes(speed):
+    """Steady turn of the 2-DOF model with both axles steered (equations.md):
+    moments a F_f = b F_r and forces F_f + F_r = M V Omega give F_f = M V Omega b / L,
+    F_r = M V Omega a / L; subtracting the two slip equations,
+    (delta_f - delta_r) - L Omega / V = M V Omega (b / C_f - a / C_r) / L, so
+    Omega = (V / L) (delta_f - delta_r) / (1 + A_s V^2) exactly: 2 (V / L) / (1 + A_s V^2)
+    per radian of counter-phase steer."""
     v = PRESETS["concic3"]
-    # counter phase at equal stiffness: kinematic yaw gain 2 V / L at low speed
-    ss = lin.linear2_ss(v, 0.2, "counter")
+    ss = lin.linear2_ss(v, speed, "counter")
     gain = control.dcgain(ss[ss.output_labels.index("yaw_rate_radps"), 0])
     a_s = v.stability_factor_s2_per_m2
-    assert gain == pytest.approx(2 * 0.2 / 0.8 / (1 + a_s * 0.04), rel=1e-2)
+    assert gain == pytest.approx(2 * speed / v.wheelbase_m / (1 + a_s * speed**2), rel=1e-9)
     # in phase: the vehicle crabs, Omega = 0 steady for a = b (neutral)
     neutral = v.replace(cg_to_front_m=0.4, cg_to_rear_m=0.4)
-    ss = lin.linear2_ss(neutral, 1.0, "both")
+    ss = lin.linear2_ss(neutral, speed, "both")
     g = control.dcgain(ss)
     assert g[ss.output_labels.index("yaw_rate_radps")] == pytest.approx(0.0, abs=1e-12)
-    assert g[ss.output_labels.index("lateral_speed_mps")] == pytest.approx(1.0)
+    # Omega = 0 and zero slip at both axles: V_w = V delta
+    assert g[ss.output_labels.index("lateral_speed_mps")] == pytest.approx(speed, rel=1e-9)
 
 
 def test_disturbance_matrix_matches_force_balance():
