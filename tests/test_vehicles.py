@@ -48,7 +48,11 @@ def test_roll_number_concic3_is_0150():
 
 
 def test_car_roll_number_about_055():
-    assert PRESETS["car_us"].roll_number == pytest.approx(0.55, abs=0.01)
+    """vehicles.md says about 0.55; (5.17) with its car numbers gives 1350^2 0.45^2 / (450 1500)."""
+    for name in ("car_us", "car_os"):
+        v = PRESETS[name]
+        assert v.roll_number == pytest.approx(1350.0**2 * 0.45**2 / (450.0 * 1500.0), rel=1e-12)
+        assert v.roll_number == pytest.approx(0.55, abs=0.01)
 
 
 def test_car_us_understeers_characteristic_speed():
