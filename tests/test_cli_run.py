@@ -271,7 +271,15 @@ def test_ctrl_c_mid_run_leaves_a_readable_recording_and_summary(tmp_path: Path) 
     )
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "concic.cli", "run", str(path), "--out", str(out), "--no-figures"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # A shell that starts the test run in the background makes its children ignore SIGINT, and
+    # Python keeps an ignored SIGINT: restore the default so the child gets KeyboardInterrupt.
+    proc = subprocess.Popen(
+        cmd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     try:
         deadline = time.monotonic() + 60.0
         while not list(out.glob("*/*/run.rrd")):
