@@ -122,8 +122,14 @@ def test_steady_turn_yaw_rate_matches_linear_2dof_gain(plants, name, speed, stee
     s = p.step(SteerCommand(d_f, d_r, speed_mps=speed), 4000)
     v_w, omega = linear2_dc_gain(v, speed) @ [d_f, d_r, 0.0]
     assert s.yaw_rate_radps == pytest.approx(omega, rel=STEADY_REL_TOL)
-    if abs(v_w) > 0.1 * abs(omega) * v.wheelbase_m:  # counter-phase: V_w is nearly zero
+    if abs(v_w) > 0.1 * abs(omega) * v.wheelbase_m:
         assert s.lateral_speed_mps == pytest.approx(v_w, rel=STEADY_REL_TOL)
+    else:
+        # counter-phase with a close to b: V_w is the small residual of two nearly cancelling
+        # axle terms (1.2e-4 m/s at 1 m/s), so a relative error means nothing; judge it, as
+        # concic.compare's reference scales do, against the crab speed V |delta_f| the same
+        # steer would give in phase.
+        assert abs(s.lateral_speed_mps - v_w) <= STEADY_REL_TOL * speed * abs(d_f)
     assert s.forward_speed_mps == pytest.approx(speed, rel=1e-3)
 
 
