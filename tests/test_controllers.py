@@ -295,10 +295,12 @@ def test_differential_drive_feedforward_holds_a_circle_and_without_it_the_offset
         return trace.offset_m[trace.time_s > 9.0]
 
     assert np.max(np.abs(steady({}))) < 1e-4
-    # without feedforward: V / (R - e) = -k_offset e  =>  k e^2 - k R e - V = 0, outer root
-    k = 2.25
-    e_ss = (r_path - math.sqrt(r_path**2 + 4 * SPEED / k)) / 2
-    assert steady({"feedforward": False}) == pytest.approx(e_ss, abs=1e-4)
+    # without feedforward: V / (R - e) = -k_offset e  =>  k e^2 - k R e - V = 0, outer root;
+    # k is set here, so the number is this closed form's, not the controller default's
+    for k in (2.25, 4.0):  # loop poles s^2 + 3 s + V k: settled to < 1e-5 m after 9 s
+        e_ss = (r_path - math.sqrt(r_path**2 + 4 * SPEED / k)) / 2
+        got = steady({"feedforward": False, "k_offset_per_ms": k})
+        assert got == pytest.approx(e_ss, abs=1e-4)
 
 
 # --- limits and guards -------------------------------------------------------------------------
