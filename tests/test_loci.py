@@ -176,6 +176,29 @@ def test_velocity_constant_approaches_eigenvalues_at_speed():
     assert eig.velocity_constant_per_s[0] == pytest.approx(eig.eig_2dof[0, 0].real, rel=0.2)
 
 
+def test_velocity_constant_and_yaw_eigenvalue_are_the_trace_of_the_2dof_matrix():
+    """lambda_v = -(C_f + C_r)/(M V) and lambda_y = -(a^2 C_f + b^2 C_r)/(I_z V) are the
+    diagonal of the 2-DOF A (5.19)-(5.22), so at every speed the two eigenvalues sum to
+    lambda_v + lambda_y (the trace), and above the split speed the complex pair's common
+    real part is their mean: the closed forms, not the loci's own numbers, fix both."""
+    v = PRESETS["car_us"]
+    speeds = np.array([5.0, 10.0, 20.0, 40.0])
+    eig = eigen_loci(v, speeds)
+    c_f, c_r = v.cornering_stiffness_front_n_per_rad, v.cornering_stiffness_rear_n_per_rad
+    a, b = v.cg_to_front_m, v.cg_to_rear_m
+    lam_v = -(c_f + c_r) / (v.mass_kg * speeds)
+    lam_y = -(a * a * c_f + b * b * c_r) / (v.yaw_inertia_kgm2 * speeds)
+    assert eig.velocity_constant_per_s == pytest.approx(lam_v, rel=1e-12)
+    assert eig.yaw_eigenvalue_per_s == pytest.approx(lam_y, rel=1e-12)
+    total = eig.eig_2dof.sum(axis=1)
+    assert total.real == pytest.approx(lam_v + lam_y, rel=1e-9)
+    assert np.abs(total.imag).max() < 1e-9
+    above = speeds > split_speed_mps(v)
+    assert above.any() and not above.all()  # both sides of the split are checked
+    for pair, mean in zip(eig.eig_2dof[above], 0.5 * (lam_v + lam_y)[above], strict=True):
+        assert pair.real == pytest.approx([mean, mean], rel=1e-9)
+
+
 def test_cli_writes_csv_and_figures(tmp_path, capsys):
     out = tmp_path / "loci"
     assert main(["loci", "--vehicle", "car_os", "--speeds", "45:55:6", "--out", str(out)]) == 0
