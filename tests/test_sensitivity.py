@@ -460,19 +460,33 @@ def test_closed_loop_runs_that_fail_or_are_refused(tmp_path):
     vehicle that breaks the parameter rules (M below M_s) is reported, not run."""
     from concic.sensitivity import run_closed_loop_study
 
-    # nominal max |offset| 0.113 m on this lane change; a x 1.25 takes it past 0.118 m
+    # The limit is set from a first study without one: halfway between the largest
+    # max |offset| of the runs that must complete and that of a x 1.25, so no snapshot
+    # number decides which run leaves the path.
+    names = ("M", "b", "a", "tau")
+    free = run_closed_loop_study(
+        write_scenario(tmp_path, "kinematic", LANE_CHANGE, duration_s=3.0, offset_m=0.0),
+        perturb=0.25,
+        parameters=names,
+    )
+    a_plus = free.plus[names.index("a")]
+    others = [r for r in (free.nominal, *free.plus, *free.minus) if r.completed and r is not a_plus]
+    widest_other = max(r.metrics[1] for r in others)
+    assert a_plus.metrics[1] > 1.05 * widest_other  # a wide enough gap to put the limit in
+    limit = 0.5 * (a_plus.metrics[1] + widest_other)
     sc = write_scenario(
         tmp_path,
         "kinematic",
         LANE_CHANGE,
         duration_s=3.0,
         offset_m=0.0,
-        extra="max_offset_m = 0.118",
+        extra=f"max_offset_m = {limit!r}",
     )
-    study = run_closed_loop_study(sc, perturb=0.25, parameters=("M", "b", "a", "tau"))
+    study = run_closed_loop_study(sc, perturb=0.25, parameters=names)
     plus = dict(zip(study.parameters, study.plus, strict=True))
     minus = dict(zip(study.parameters, study.minus, strict=True))
-    assert study.nominal.completed and study.nominal.metrics[1] < 0.118
+    assert study.nominal.completed and study.nominal.metrics[1] < limit
+    assert study.nominal.metrics == pytest.approx(free.nominal.metrics, rel=1e-12)
     assert plus["a"].status == "left_path"
     assert minus["M"].status == "invalid" and "sprung_mass_kg" in minus["M"].reason
     effect = dict(zip(study.parameters, study.effect("max_abs_offset_m"), strict=True))
