@@ -334,15 +334,25 @@ def test_steady_side_wind_is_balanced_by_the_tyres() -> None:
 
 def test_speed_profile_along_distance_follows_its_closed_form() -> None:
     """v(s) = 0.5 + 0.1 s (m/s) on the stand-in (speed held exactly): ds/dt = v(s) gives
-    s(t) = 5 (exp(0.1 t) - 1)."""
+    s(t) = 5 (exp(0.1 t) - 1).
+
+    The command is sampled at the control instants and held for dt_c = 10 ms, so the
+    vehicle runs at v(s(t_k)) >= v(s(t)) - 0.1 v dt_c and never ahead of the profile.
+    The shortfall e = s_exact - s then obeys e' <= 0.1 e + 0.1 dt_c v(t), with
+    v(t) = 0.5 exp(0.1 t): e(t) <= 0.05 dt_c t exp(0.1 t), relative to s(t)
+    1e-2 dt_c t exp(0.1 t) / (exp(0.1 t) - 1) (1.1e-3 at 2 s, 1.5e-3 at 8 s)."""
+    control_dt = 0.01
     scenario = make(
         speed={"mode": "profile", "along": "distance", "points": [[0.0, 0.5], [10.0, 1.5]]},
-        simulation={"duration_s": 8.0, "physics_dt_s": 0.001, "control_dt_s": 0.01},
+        simulation={"duration_s": 8.0, "physics_dt_s": 0.001, "control_dt_s": control_dt},
     )
     result = run_scenario(scenario, plant=standin(scenario))
     for t in (2.0, 5.0, 8.0):
         i = round(t / 0.001)
-        assert result.s_m[i] == pytest.approx(5.0 * (math.exp(0.1 * t) - 1.0), rel=0.01)
+        growth = math.exp(0.1 * t)
+        exact = 5.0 * (growth - 1.0)
+        shortfall = 1e-2 * control_dt * t * growth / (growth - 1.0)
+        assert exact * (1.0 - shortfall) <= result.s_m[i] <= exact * (1.0 + 1e-9)
     np.testing.assert_allclose(
         result.speed_ref_mps, 0.5 + 0.1 * result.s_m[::10][: len(result.speed_ref_mps)], atol=1e-9
     )
