@@ -66,7 +66,11 @@ def test_small_errors_follow_the_linearised_closed_loop() -> None:
 
 
 def test_steering_offset_leaves_the_closed_form_offset() -> None:
-    """A misaligned front steer delta_0 settles where k_d e_d = delta_0 (e_th = 0)."""
+    """A misaligned front steer delta_0 settles where k_d e_d = delta_0 (e_th = 0).
+
+    Exact at steady state: driving straight needs zero net steer, so the command is
+    -delta_0 = -(k_d e_d + k_th 0). The loop's poles (s^2 + V (b k_d + k_th)/L s + V^2 k_d / L)
+    have real part -1.0 1/s, so after 25 s the transient is below 1e-10 of the offset."""
     k_d, delta_0 = 1.0, 0.02
     scenario = make(
         controller=prop(k_d, 1.2),
@@ -74,13 +78,15 @@ def test_steering_offset_leaves_the_closed_form_offset() -> None:
         simulation={"duration_s": 25.0, "physics_dt_s": 0.001, "control_dt_s": 0.01},
     )
     result = run_scenario(scenario, plant=standin(scenario))
-    assert result.offset_m[-1] == pytest.approx(delta_0 / k_d, rel=0.01)
-    assert abs(result.heading_error_rad[-1]) < 1e-4
+    assert result.offset_m[-1] == pytest.approx(delta_0 / k_d, rel=1e-6)
+    assert abs(result.heading_error_rad[-1]) < 1e-6 * delta_0
     # the steering the plant saw is the command plus the offset: zero net at steady state
     assert abs(result.signal("front_steer_rad")[-1]) < 1e-4
 
 
 def test_biased_offset_measurement_moves_the_vehicle_by_minus_the_bias() -> None:
+    """The loop settles where the measured offset, true + bias, is zero: exactly -bias
+    (same loop and settling as the steering-offset case)."""
     bias = 0.05
     scenario = make(
         disturbances={"offset_bias_m": bias},
@@ -88,8 +94,8 @@ def test_biased_offset_measurement_moves_the_vehicle_by_minus_the_bias() -> None
         simulation={"duration_s": 25.0, "physics_dt_s": 0.001, "control_dt_s": 0.01},
     )
     result = run_scenario(scenario, plant=standin(scenario))
-    assert result.offset_m[-1] == pytest.approx(-bias, rel=0.01)
-    assert result.measured_offset_m[-1] == pytest.approx(0.0, abs=1e-3 * bias)
+    assert result.offset_m[-1] == pytest.approx(-bias, rel=1e-6)
+    assert result.measured_offset_m[-1] == pytest.approx(0.0, abs=1e-6 * bias)
 
 
 def test_measurement_delay_is_whole_control_steps_of_the_true_errors() -> None:
