@@ -245,15 +245,22 @@ def _csv(tmp_path, text: str):
 
 
 def test_waypoints_through_circle_points(tmp_path):
+    """24 equally spaced points on a circle, through a periodic cubic spline.
+
+    Tolerances from the cubic-spline interpolation bounds (Hall and Meyer 1976):
+    |e'| <= h^3 |f''''| / 24 and |e''| <= 3 h^2 |f''''| / 8, with |f''''| = 1/R^3 on a
+    circle and node spacing h = 2 R sin(pi/24): the length is within (h/R)^3 / 24 = 7.4e-4
+    and the curvature within 3 (h/R)^2 / 8 = 2.6 % of the circle's (measured 6.6e-6, 0.6 %)."""
     r = 4.0
+    h_over_r = 2 * math.sin(math.pi / 24)
     phi = np.linspace(0.0, 2 * math.pi, 25)
     rows = "\n".join(f"{r * math.sin(p):.12f},{r * (1 - math.cos(p)):.12f}" for p in phi[:-1])
     f = _csv(tmp_path, "x_m,y_m\n" + rows + f"\n{0.0:.12f},{0.0:.12f}\n")
     path = make_path({"shape": "waypoints", "file": str(f)}, SRC)
     assert path.closed
-    assert path.length_m == pytest.approx(2 * math.pi * r, rel=2e-3)
+    assert path.length_m == pytest.approx(2 * math.pi * r, rel=h_over_r**3 / 24)
     kappa = [path.curvature(float(s)) for s in np.linspace(0.0, path.length_m, 50)]
-    assert np.allclose(kappa, 1 / r, rtol=5e-2)
+    assert np.allclose(kappa, 1 / r, rtol=3 * h_over_r**2 / 8, atol=0.0)
 
 
 @pytest.mark.parametrize(
