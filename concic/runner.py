@@ -51,6 +51,10 @@ FLUSH_EVERY_S = 15.0
 # --- speed reference -----------------------------------------------------------------
 
 
+# jerk bound of the curvature speed reference's S-curve: see SpeedReference
+SPEED_REF_MAX_JERK_MPS3 = 0.1
+
+
 class SpeedReference:
     """The speed the vehicle is asked to hold: constant, a profile, or curvature-limited.
 
@@ -59,16 +63,36 @@ class SpeedReference:
     ``speed_regulated`` controller): v_target = min(v_max, sqrt(a_lat,max /
     |kappa|max)) with |kappa|max taken over the previewed stretch [s, s +
     preview], clamped to v_min and rate-limited by the acceleration and
-    deceleration bounds.
+    deceleration bounds and jerk-limited (an S-curve, ``RateLimiter`` with
+    ``max_jerk_mps3``).
+
+    Why the jerk bound: the plants' PI speed loop (both poles at -w, w = 4
+    1/s by default) has error E(s) = s^2 / (s + w)^2 times the reference, so
+    a reference acceleration that drops from a to 0 at once (a ramp's corner)
+    leaves the speed a / (e w) past the ramp's end (0.046 m/s for 0.5 m/s^2),
+    and one that jumps from 0 to a overshoots a by e^-2 = 13.5 %. With the
+    acceleration changing at most at j, the error is the jerk through t
+    e^(-w t) (whose integral is 1/w^2), so the speed passes its target by at
+    most j / w^2, and the acceleration passes a by at most j / (e w) (the
+    largest integral of (1 - w t) e^(-w t)). The default j = 0.1 m/s^3 keeps
+    these at 6.3 mm/s (under 1 % of any speed step above 0.63 m/s, e.g. 0.4 %
+    of the spiral's 0.3 -> 2 m/s) and 0.0092 m/s^2 (under 2 % of a 0.5 m/s^2
+    bound) for w = 4.
     """
 
-    def __init__(self, spec: SpeedSpec, path: Any, control_dt_s: float) -> None:
+    def __init__(
+        self,
+        spec: SpeedSpec,
+        path: Any,
+        control_dt_s: float,
+        max_jerk_mps3: float = SPEED_REF_MAX_JERK_MPS3,
+    ) -> None:
         from controllers.speed import RateLimiter
 
         self.spec = spec
         self.path = path
         self.dt = control_dt_s
-        self._limiter = RateLimiter(spec.max_accel_mps2, spec.max_decel_mps2)
+        self._limiter = RateLimiter(spec.max_accel_mps2, spec.max_decel_mps2, max_jerk_mps3)
         if spec.mode == "profile":
             pts = np.asarray(spec.points, dtype=float)
             self._x, self._vals = pts[:, 0], pts[:, 1]

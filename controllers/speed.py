@@ -80,24 +80,77 @@ def preview_window_points(path: Path, s_m: float, preview_m: float) -> np.ndarra
 
 
 class RateLimiter:
-    """Follows a target at bounded rates; starts at the first value it is given."""
+    """Follows a target at bounded rates; starts at the first value it is given.
 
-    def __init__(self, max_accel_mps2: float, max_decel_mps2: float) -> None:
+    Without ``max_jerk_mps3`` the value moves toward the target by at most
+    the acceleration (or deceleration) bound times dt: a ramp with corners.
+    With it, the value's acceleration is itself rate-limited (an S-curve):
+    the acceleration moves by at most jerk * dt a step toward
+
+        a_des = sign(e) sqrt(2 j |e|),  e = target - value,
+
+    plus the target's own rate over the last step, clamped to the bounds.
+    sqrt(2 j |e|) is the acceleration that the jerk bound can still bring to
+    zero in exactly the speed left to go (the speed gained while a falls
+    from a to 0 at j is a^2 / (2 j)), so the value arrives at a still target
+    without passing it. The target's rate is added because without it a
+    target moving at rate r is trailed by r^2 / (2 j): 3 % of the speed at
+    the end of the tightening spiral (r = 0.08 m/s^2, j = 0.1 m/s^3), above
+    the lateral-acceleration limit the target stands for.
+    """
+
+    def __init__(
+        self, max_accel_mps2: float, max_decel_mps2: float, max_jerk_mps3: float | None = None
+    ) -> None:
+        if max_jerk_mps3 is not None and not max_jerk_mps3 > 0.0:
+            raise InputError("RateLimiter", "max_jerk_mps3", f"must be > 0, got {max_jerk_mps3}")
         self.max_accel_mps2 = max_accel_mps2
         self.max_decel_mps2 = max_decel_mps2
+        self.max_jerk_mps3 = max_jerk_mps3
         self.value: float | None = None
+        self.rate: float = 0.0  # the value's rate over the last step (m/s^2 for a speed)
+        self._last_target: float | None = None
 
-    def reset(self, value: float | None = None) -> None:
+    def reset(self, value: float | None = None, rate: float = 0.0) -> None:
         self.value = value
+        self.rate = rate
+        self._last_target = None
 
     def __call__(self, target: float, dt_s: float) -> float:
+        last_target, self._last_target = self._last_target, target
         if self.value is None:
             self.value = target
+            self.rate = 0.0
             return target
-        dv = target - self.value
-        dv = min(dv, self.max_accel_mps2 * dt_s)
-        dv = max(dv, -self.max_decel_mps2 * dt_s)
-        self.value += dv
+        if dt_s <= 0.0:
+            return self.value
+        error = target - self.value
+        if self.max_jerk_mps3 is None:
+            dv = min(error, self.max_accel_mps2 * dt_s)
+            dv = max(dv, -self.max_decel_mps2 * dt_s)
+            self.rate = dv / dt_s
+            self.value += dv
+            return self.value
+        jerk = self.max_jerk_mps3
+        step = jerk * dt_s
+        # seen from the target, which moved by `moving` dt into this step: the gap before it
+        # and the rate relative to it (both as for a still target when it does not move)
+        moving = 0.0 if last_target is None else (target - last_target) / dt_s
+        gap = error - moving * dt_s
+        # sampled form of sqrt(2 j |e|): the rate a with a dt + (a - j dt) dt + ... = |e|,
+        # i.e. a^2 / (2 j) + a dt / 2 = |e|, so the held steps land on the target too
+        wanted = -0.5 * step + math.sqrt(0.25 * step * step + 2.0 * jerk * abs(gap))
+        wanted = math.copysign(wanted, gap) + moving
+        wanted = min(max(wanted, -self.max_decel_mps2), self.max_accel_mps2)
+        rate = self.rate + min(max(wanted - self.rate, -step), step)
+        new = self.value + rate * dt_s
+        before = self.value - (target if last_target is None else last_target)
+        crossed = (new - target) * before <= 0.0
+        if crossed and abs(self.rate - moving) <= step:
+            # lands on the target this step moving with it within what the jerk bound can
+            # take up in a step: stay on it (else the discrete sqrt law chatters by j dt^2)
+            new, rate = target, moving
+        self.value, self.rate = new, rate
         return self.value
 
 

@@ -16,32 +16,63 @@ SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 
 
 def test_curvature_speed_ramps_from_the_initial_speed() -> None:
-    """Starting at 0.3 m/s under a 2 m/s curvature-regulated reference, the reference ramps
-    at max_accel_mps2 from the initial speed instead of stepping to 2 m/s.
+    """Starting at 0.3 m/s under a 2 m/s curvature-regulated reference, the reference starts
+    from the initial speed (no step to 2 m/s) and follows a jerk-limited S-curve, so the
+    vehicle neither passes max_speed_mps (+0.5 %) nor the acceleration bound (+2 %).
 
-    The analytic plants' PI speed loop (both poles at -w, w = 4 1/s) follows a ramp of slope
-    a with T(s) = (2w s + w^2)/(s + w)^2: its acceleration peaks at a (1 + e^-2) (the step
-    response's peak) and the speed passes the ramp's end value by a / (e w) (the largest
-    integral of the step response's error); both are the bounds checked, with 10 % for the
-    curve's and rolling resistance's coupling."""
+    The analytic plants' PI speed loop (both poles at -w, w = 4 1/s) has the tracking error
+    E(s) = s^2 / (s + w)^2 R(s): the plain ramp's corner left the speed a / (e w) = 0.046 m/s
+    past 2 m/s (2.3 %) and the acceleration e^-2 = 13.5 % past a. The S-curve's jerk j bounds
+    them by j / w^2 and j / (e w). The loop's response to the reference is computed here
+    with scipy (lsim of T(s)), independently of the plant, and the plant is checked against
+    it; the same loop on the old corner ramp is shown to break the bounds the test asserts."""
+    from scipy import signal
+
+    from concic.runner import SPEED_REF_MAX_JERK_MPS3
+    from controllers.speed import RateLimiter
+
     scenario = load_scenario(
         SCENARIOS / "spiral_speed_regulation.toml",
-        ["initial.speed_mps=0.3", "simulation.duration_s=8"],
+        ["initial.speed_mps=0.3", "simulation.duration_s=10"],
         plant="nonlinear3",
     )
     spec = scenario.speed
-    a, w = spec.max_accel_mps2, 4.0
+    a, w, j = spec.max_accel_mps2, 4.0, SPEED_REF_MAX_JERK_MPS3
+    v_max = spec.max_speed_mps
     result = run_scenario(scenario, record=False, figures=False)
     ref, tc = result.speed_ref_mps, result.control_time_s
     dt = scenario.simulation.control_dt_s
-    assert ref[0] == pytest.approx(0.3 + a * dt)
-    assert np.max(np.diff(ref) / np.diff(tc)) <= a * (1 + 1e-9)
-    assert np.max(ref) <= spec.max_speed_mps + 1e-12
-    assert ref[-1] == pytest.approx(spec.max_speed_mps)  # it does get there (3.4 s of ramp)
+    assert ref[0] == pytest.approx(0.3 + j * dt * dt)  # the first step of the S-curve
+    rate = np.diff(ref) / dt
+    assert np.max(rate) <= a * (1 + 1e-9)
+    assert np.max(np.abs(np.diff(rate))) / dt <= j * (1 + 1e-6)
+    assert np.max(ref) <= v_max + 1e-5
+    assert ref[-1] == pytest.approx(v_max)  # it gets there (8 s of S-curve)
     v, t = result.signal("forward_speed_mps"), result.time_s
     accel = np.diff(v) / np.diff(t)
-    assert np.max(accel) <= 1.1 * a * (1.0 + math.exp(-2.0))
-    assert np.max(v) <= spec.max_speed_mps + 1.1 * a / (math.e * w)
+    assert np.max(v) <= 1.005 * v_max
+    assert np.max(accel) <= 1.02 * a
+
+    loop = signal.lti([2.0 * w, w * w], [1.0, 2.0 * w, w * w])
+
+    def loop_speed(reference: np.ndarray) -> np.ndarray:
+        # the loop settled at 0.3 m/s before t = 0: simulate the departure from it
+        return 0.3 + signal.lsim(loop, reference - 0.3, tc)[1]
+
+    # the reference is held over each control step
+    expected = loop_speed(np.concatenate([[0.3], ref[:-1]]))
+    on_ctl = np.interp(tc, t, v)
+    assert np.max(np.abs(on_ctl - expected)) < 0.01  # curve and rolling resistance couple in
+    assert np.max(expected) - v_max <= j / w**2 * 1.01
+
+    # the plain ramp (no jerk bound) on the same loop breaks both bounds asserted above
+    ramp = RateLimiter(a, spec.max_decel_mps2)
+    ramp.reset(0.3)
+    corner = np.array([ramp(v_max, dt) for _ in tc])
+    old = loop_speed(np.concatenate([[0.3], corner[:-1]]))
+    assert np.max(old) - v_max == pytest.approx(a / (math.e * w), rel=0.05)
+    assert np.max(old) > 1.005 * v_max
+    assert np.max(np.diff(old) / dt) > 1.02 * a
 
 
 def diffdrive_circle(radius_m: float, speed_mps: float, duration_s: float):
@@ -318,3 +349,41 @@ def test_summary_times_are_whole_physics_steps_without_float_noise(tmp_path: Pat
         value = written[key]
         assert value is not None and value == round(value, 3), (key, value)
         assert abs(value / 0.001 - round(value / 0.001)) < 1e-9  # a whole number of steps
+
+
+def test_jerk_limited_rate_limiter_lands_without_passing_and_follows_a_ramp() -> None:
+    """RateLimiter with max_jerk_mps3: to a still target the value's rate changes by at most
+    j dt a step and the value never passes the target; the S-curve's closed form (accel rises
+    at j, then falls at j: Delta v = a_peak^2 / j when a_peak < a) sets its peak rate; a
+    target moving at r is followed with no lag (its rate is fed forward), where the sqrt law
+    alone would trail it by r^2 / (2 j)."""
+    from controllers.speed import RateLimiter
+
+    a, d, j, dt = 0.5, 1.0, 0.1, 0.01
+    lim = RateLimiter(a, d, j)
+    lim.reset(0.3)
+    values = np.array([lim(1.0, dt) for _ in range(1500)])
+    rates = np.diff(np.concatenate([[0.3], values])) / dt
+    assert np.max(values) <= 1.0 + 1e-5 and values[-1] == pytest.approx(1.0)
+    assert np.max(np.abs(np.diff(np.concatenate([[0.0], rates])))) <= j * dt * (1 + 1e-9)
+    assert np.max(rates) == pytest.approx(math.sqrt(j * 0.7), rel=0.01)  # 0.26 < a
+    # and up against the acceleration bound when the step is large enough to reach it
+    lim.reset(0.0)
+    big = np.array([lim(10.0, dt) for _ in range(3000)])
+    assert np.max(np.diff(big)) / dt == pytest.approx(a, rel=1e-9)
+
+    r, t = -0.08, np.arange(2000) * dt
+    for feed_forward in (True, False):
+        lim = RateLimiter(a, d, j)
+        lim.reset(2.0)
+        out = []
+        for tk in t:
+            target = 2.0 + r * tk
+            if not feed_forward:
+                lim._last_target = None  # what the sqrt law alone does
+            out.append(lim(target, dt) - target)
+        lag = np.array(out)[t > 10.0]
+        if feed_forward:
+            assert np.max(np.abs(lag)) < 1e-6
+        else:
+            assert np.mean(lag) == pytest.approx(r**2 / (2.0 * j), rel=0.05)

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from concic.runner import SETTLE_BAND_M, run_scenario
+from concic.runner import SETTLE_BAND_M, SPEED_REF_MAX_JERK_MPS3, run_scenario
 from concic.scenario import load_scenario
 
 SCEN = Path(__file__).resolve().parents[1] / "scenarios"
@@ -152,7 +152,21 @@ def test_spiral_speed_follows_the_curvature_limit() -> None:
     limit = np.clip(
         np.sqrt(sp.max_lateral_accel_mps2 / k_ahead), sp.min_speed_mps, sp.max_speed_mps
     )
-    assert r.speed_ref_mps == pytest.approx(limit, rel=0.01, abs=1e-3)
+    ref = r.speed_ref_mps
+    # never above the lateral-acceleration limit (the jerk-limited reference trails by
+    # r^2 / (2 j) at most, and feeds the limit's own rate forward, so it does not lag)
+    assert np.all(ref <= limit * 1.01 + 1e-3)
+    # the preview reaches the path's end and the limit stops falling: a corner the jerk bound
+    # rounds. Before it the reference is on the limit; after it, the reference's rate -r goes
+    # back to 0 at j, so it passes below the now constant limit by r^2 / (2 j)
+    corner = int(np.flatnonzero(s_ctl + sp.preview_m >= s_ref[-1])[0])
+    assert ref[:corner] == pytest.approx(limit[:corner], rel=0.01, abs=1e-3)
+    tc = r.control_time_s
+    rate = (limit[corner - 1] - limit[corner - 6]) / (tc[corner - 1] - tc[corner - 6])
+    under = np.max(limit[corner:] - ref[corner:])
+    assert rate < 0.0 and under == pytest.approx(
+        rate**2 / (2.0 * SPEED_REF_MAX_JERK_MPS3), rel=0.05
+    )
     end_speed = math.sqrt(sp.max_lateral_accel_mps2 / kappa[-1])
     assert end_speed == pytest.approx(0.93, abs=0.01)
     forward = r.signal("forward_speed_mps")
