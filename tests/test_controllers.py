@@ -20,6 +20,7 @@ from functools import cache
 
 import numpy as np
 import pytest
+from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
 from concic.closed_loop import simulate
@@ -165,11 +166,23 @@ def test_differential_drive_converges_from_the_same_errors():
     # the wheel-speed mean holds the commanded speed: V = r (w_R + w_L) / 2
     w = trace.command("left_wheel_radps") + trace.command("right_wheel_radps")
     assert np.allclose(0.5 * DD.wheel_radius_m * w, SPEED, atol=1e-9)
-    # lag-free kinematic plant, linear law: the 1 cm time is the linear one to within the
-    # sin(e_theta) nonlinearity
-    assert trace.time_s[np.flatnonzero(np.abs(trace.offset_m) > 0.01)[-1]] == pytest.approx(
-        linear_settle_time_s(poly), abs=0.3
-    )
+    # lag-free kinematic plant, linear law: on a straight the errors obey exactly
+    # e_d' = V sin(e_theta), e_theta' = Omega = -(k_offset e_d + k_heading e_theta); its 1 cm
+    # time, integrated here, is the run's to within the control step's sampling and hold
+    # (3 steps; a 5 % error in either gain moves it by 0.23-0.27 s)
+    p = resolve_controller("diffdrive", {}).params
+
+    def exact(t, x):
+        return [
+            SPEED * math.sin(x[1]),
+            -(p.k_offset_per_ms * x[0] + p.k_heading_per_s * x[1]),
+        ]
+
+    ts = np.arange(0.0, 16.0, 0.001)
+    ref = solve_ivp(exact, (0.0, 16.0), [E0, TH0], t_eval=ts, rtol=1e-10, atol=1e-12).y[0]
+    t_ref = ts[np.flatnonzero(np.abs(ref) > 0.01)[-1]]
+    t_run = trace.time_s[np.flatnonzero(np.abs(trace.offset_m) > 0.01)[-1]]
+    assert t_run == pytest.approx(t_ref, abs=3 * CONTROL_DT)
 
 
 # --- nonlinear law against proportional (thesis 7.2.3) ---------------------------------------
