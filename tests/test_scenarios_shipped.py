@@ -234,6 +234,37 @@ def test_fig7_7_pair_matches_its_descriptions() -> None:
     assert 0.0 < over[0] < 0.5 * over[1]
 
 
+def test_k_ratio_set_equal_gains_do_best_as_section_7_2_3_says() -> None:
+    """Section 7.2.3: "for equal values of K_1 and K_2 better performance is obtained".
+    The set changes only the ratio K_1/K_2 (1/2, 1, 2) at K_1 K_2 = 1 and g = 0.6, on the
+    figure 7.7 case; the equal gains settle first and integrate the least |e_d|."""
+    runs = {}
+    for path in sorted((SCEN / "k_ratio").glob("*.toml")):
+        r = run_scenario(load_scenario(path), record=False, figures=False)
+        p = r.scenario.controller.params
+        assert p["g"] == 0.6 and p["k_1"] * p["k_2"] == pytest.approx(1.0, rel=1e-6)
+        assert r.scenario.plant == "nonlinear3" and r.status == "completed"
+        runs[round(p["k_1"] / p["k_2"], 6)] = r
+    assert sorted(runs) == [0.5, 1.0, 2.0]
+    g = 0.6
+    for r in runs.values():  # at t = 0 (Omega = 0) the law is -g (K_1 e_theta + K_2 e_d)
+        p = r.scenario.controller.params
+        first = -g * (p["k_1"] * math.pi / 8.0 + p["k_2"] * 0.2)
+        assert r.front_steer_cmd_rad[1] == pytest.approx(first, abs=1e-6)
+
+    settle = {k: _last_outside_band(r.time_s, r.offset_m, SETTLE_BAND_M) for k, r in runs.items()}
+    iae = {k: float(np.trapezoid(np.abs(r.offset_m), r.time_s)) for k, r in runs.items()}
+    over = {k: float(np.max(-r.offset_m)) for k, r in runs.items()}  # past zero from 0.2 m
+    others = (0.5, 2.0)
+    assert all(settle[1.0] < 0.75 * settle[k] for k in others)
+    assert all(iae[1.0] < 0.95 * iae[k] for k in others)
+    # weighting the offset overshoots out of the 2 cm band; weighting the heading creeps in
+    # from one side; equal gains swing past zero but stay inside the band
+    assert over[0.5] > 2.0 * SETTLE_BAND_M
+    assert over[2.0] < 1e-3
+    assert 0.0 < over[1.0] < SETTLE_BAND_M
+
+
 def _summary(**over) -> dict:
     base = {
         "scenario": "x",
