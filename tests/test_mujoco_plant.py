@@ -145,17 +145,23 @@ def test_in_phase_steering_translates_without_yaw(plants):
 
 
 def test_roll_in_a_left_turn_leans_out_by_the_3dof_steady_roll(plants):
-    """3-DOF roll equation at steady state: (M_s g h - K_phi) phi = M_s h V Omega; phi < 0 left."""
+    """3-DOF roll equation at steady state: (M_s g h - K_phi) phi = M_s h V Omega; phi < 0 left.
+
+    What the linear equation leaves out is second order in phi (about 5e-3 rad here: 2e-5
+    relative), and the sprung body's yaw-rate term (I_z - I_y) Omega^2 phi vanishes for its
+    inertia (I_y = I_z); with the measured V (the speed loop holds it to 1e-3) the
+    balance must hold to 2e-3 (measured 4e-4)."""
     p, v = plants["concic3"], PRESETS["concic3"]
     p.reset(Pose2D(), 2.0)
     s = p.step(SteerCommand(3 * STEER_RAD, -3 * STEER_RAD, speed_mps=2.0), 4000)
     assert s.yaw_rate_radps > 0.0  # a left turn
     ms_h = v.sprung_mass_kg * v.roll_arm_m
-    expected = -ms_h * 2.0 * s.yaw_rate_radps / (v.roll_stiffness_nm_per_rad - ms_h * GRAVITY_MPS2)
+    v_omega = s.forward_speed_mps * s.yaw_rate_radps
+    expected = -ms_h * v_omega / (v.roll_stiffness_nm_per_rad - ms_h * GRAVITY_MPS2)
     assert s.roll_rad < 0.0
-    assert s.roll_rad == pytest.approx(expected, rel=0.02)
-    # the IMU's lateral acceleration is the centripetal V Omega
-    assert s.lateral_accel_mps2 == pytest.approx(2.0 * s.yaw_rate_radps, rel=0.02)
+    assert s.roll_rad == pytest.approx(expected, rel=2e-3)
+    # the IMU's lateral acceleration is the centripetal V Omega (V_w' = 0 in a steady turn)
+    assert s.lateral_accel_mps2 == pytest.approx(v_omega, rel=2e-3)
 
 
 def test_reported_slip_angles_follow_equations_md(plants):
