@@ -202,7 +202,12 @@ def test_speed_loop_reaches_and_holds_the_commanded_speed(plants):
 
 
 def test_drive_torque_command_accelerates_per_newton(plants):
-    """T per wheel on the two drive units: M V' = 2 T / r - f_r M g (4.11, 4.14), J small."""
+    """T per wheel on the two drive units: M V' = 2 T / r - f_r M g (4.11, 4.14), J small.
+
+    Once the slip has built up (the first 0.2 s) the slip and the loads are constant and
+    rolling resistance is f_r N (its tanh(V / 0.01 m/s) is 1 to double precision): Newton
+    holds to the solver's accuracy, so 2e-3 (measured 1.4e-4), where a 1 % error in torque
+    or mass fails."""
     p, v = plants["concic3"], PRESETS["concic3"]
     p.reset(Pose2D(), 1.0)
     torque = 3.0
@@ -213,7 +218,7 @@ def test_drive_torque_command_accelerates_per_newton(plants):
     m_eff = v.mass_kg + 2 * v.wheel_inertia_kgm2 / v.wheel_radius_m**2
     m_eff += 2 * 0.5 * 0.02 * v.unsprung_mass_kg  # caster wheels' spin (disc, 2 % each)
     expected = (2 * torque / v.wheel_radius_m - v.rolling_resistance * v.weight_n) / m_eff
-    assert accel == pytest.approx(expected, rel=0.02)
+    assert accel == pytest.approx(expected, rel=2e-3)
 
 
 def test_steering_follows_first_order_lag_and_limit(plants):
