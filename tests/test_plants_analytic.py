@@ -242,7 +242,11 @@ def test_drive_torque_acceleration(kind, options, extra_mass):
 
 @pytest.mark.parametrize("kind", ["nonlinear2", "nonlinear3", "nonlinear4w"])
 def test_side_force_response_matches_linear_steady_state(kind):
-    """A small constant side force and yaw moment: steady V_w, Omega = -A^-1 E d."""
+    """A small constant side force and yaw moment: steady V_w, Omega = -A^-1 E d.
+
+    The bicycles differ from the linear model only by the trigonometry of slip angles of
+    at most 4e-3 rad (relative O(beta^2) = 2e-5): 1e-4 (measured 8e-6). The four-wheel model
+    adds the casters and the wheels' longitudinal slip: 1e-2 (measured 1.5e-3)."""
     v = PRESETS["concic3"]
     plant = make_plant(kind, v, 0.01)
     plant.reset(Pose2D(), 1.0)
@@ -252,7 +256,8 @@ def test_side_force_response_matches_linear_steady_state(kind):
         s = plant.step(SteerCommand(speed_mps=1.0), 10)
     a2, _ = lin.linear2(v, s.forward_speed_mps)
     expected = -np.linalg.solve(a2, lin.disturbance_matrix(v, False) @ [force, moment])
-    assert_allclose([s.lateral_speed_mps, s.yaw_rate_radps], expected, rtol=1e-2)
+    rtol = 1e-2 if kind == "nonlinear4w" else 1e-4
+    assert_allclose([s.lateral_speed_mps, s.yaw_rate_radps], expected, rtol=rtol)
 
 
 def test_nonlinear4w_diffdrive_follows_wheel_speeds():
