@@ -265,6 +265,60 @@ def test_k_ratio_set_equal_gains_do_best_as_section_7_2_3_says() -> None:
     assert 0.0 < over[1.0] < SETTLE_BAND_M
 
 
+def _least_damping(a: np.ndarray) -> float:
+    ev = np.linalg.eigvals(a)
+    return float(np.min(-ev.real / np.abs(ev)))
+
+
+def test_steer_lag_pair_lag_aware_design_is_better_damped_on_mujoco() -> None:
+    """Section 7.5's point on the shipped pair: with a 0.3 s steering lag the lag-aware LQR is
+    better damped and tracks the lane change closer than the lag-blind one. The damping comes
+    from python-control here: both gains for the same weights, each closed around the
+    lag-augmented error model built in this test (delta' = (delta_cmd - delta) / tau)."""
+    import control
+
+    from concic.dynamics.tracking import tracking_model
+
+    runs = {}
+    for name in ("lqr", "lqr_lag"):
+        r = _run(f"steer_lag/{name}.toml", "simulation.duration_s=10.0")
+        assert r.scenario.plant == "mujoco" and r.status == "completed"
+        runs[name] = r
+    v = runs["lqr"].scenario.vehicle
+    tau, speed = v.steer_lag_s, runs["lqr"].scenario.speed.speed_mps
+    assert tau == pytest.approx(0.3) and runs["lqr_lag"].scenario.vehicle.steer_lag_s == tau
+    p = runs["lqr"].scenario.controller.params
+    assert p == runs["lqr_lag"].scenario.controller.params
+    q = np.diag([p["q_offset"], 0.0, 0.0, p["q_heading"]])
+    r_w = np.array([[p["r_steer"]]])
+
+    m = tracking_model(v, speed)  # the ideal-actuator model the lag-blind design uses
+    a5 = np.zeros((5, 5))
+    a5[:4, :4], a5[:4, 4:], a5[4, 4] = m.a, m.b, -1.0 / tau
+    b5 = np.zeros((5, 1))
+    b5[4, 0] = 1.0 / tau
+    k_blind, *_ = control.lqr(m.a, m.b, q, r_w)
+    q5 = np.zeros((5, 5))
+    q5[:4, :4] = q
+    k_aware, *_ = control.lqr(a5, b5, q5, r_w)
+    zeta_blind = _least_damping(a5 - b5 @ np.hstack([k_blind, [[0.0]]]))
+    zeta_aware = _least_damping(a5 - b5 @ k_aware)
+    assert zeta_blind == pytest.approx(0.56, abs=0.01)  # the numbers the files state
+    assert zeta_aware == pytest.approx(0.93, abs=0.01)
+
+    blind, aware = (runs[n].offset_m for n in ("lqr", "lqr_lag"))
+    t = runs["lqr"].time_s
+    assert np.max(np.abs(blind)) > 5.0 * np.max(np.abs(aware))
+    assert runs["lqr"].summary["rms_offset_m"] > 5.0 * runs["lqr_lag"].summary["rms_offset_m"]
+    # the lag-blind loop rings past the 2 cm band three times (left, right, left of the path);
+    # the lag-aware one never leaves it
+    swings = np.sign(blind[np.abs(blind) > SETTLE_BAND_M])
+    assert int(np.sum(swings[1:] != swings[:-1])) == 2 and np.max(np.abs(aware)) < SETTLE_BAND_M
+    assert np.all(np.abs(blind[t < 3.0]) < 1e-3)  # both start on the path (3 m lead-in)
+    effort = [runs[n].summary["integral_steer_sq_rad2s"] for n in ("lqr", "lqr_lag")]
+    assert effort[1] < 0.8 * effort[0]
+
+
 def _summary(**over) -> dict:
     base = {
         "scenario": "x",
