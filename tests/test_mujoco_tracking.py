@@ -46,8 +46,18 @@ def test_lqr_holds_a_3_m_circle_within_2_cm(plant, record_property):
     print(f"\nMuJoCo, LQR on a 3 m circle at 1 m/s: steady max |e_d| = {worst * 1000:.1f} mm")
     assert worst < 0.02
     # it is the trim that holds it there, not luck: the speed is held and it turns at V kappa
-    assert np.mean(trace.state("forward_speed_mps")[steady]) == pytest.approx(SPEED, abs=0.02)
-    assert np.mean(trace.state("yaw_rate_radps")[steady]) == pytest.approx(SPEED / 3.0, rel=0.03)
+    v_u = trace.state("forward_speed_mps")[steady]
+    v_w = trace.state("lateral_speed_mps")[steady]
+    omega = trace.state("yaw_rate_radps")[steady]
+    assert np.max(np.abs(v_u - SPEED)) < 1e-4  # the PI speed loop: no steady error (6e-8)
+    assert np.mean(omega) == pytest.approx(SPEED / 3.0, rel=0.03)
+    # in the steady turn the CG runs at hypot(V_u, V_w) on the circle of radius R - e_d with
+    # a constant heading error, so Omega = hypot(V_u, V_w) / (R - e_d) at every instant
+    # (geometry; measured within 1.4e-5). V kappa differs from it by the sideslip V_w / V_u
+    # = 0.13 (0.9 %) and the 4 mm offset (0.1 %).
+    np.testing.assert_allclose(
+        omega, np.hypot(v_u, v_w) / (3.0 - trace.offset_m[steady]), rtol=1e-3
+    )
 
 
 def _linear_max_offset(ctrl, path) -> float:
