@@ -156,9 +156,54 @@ def test_batch_runs_each_scenario_per_controller(tmp_path: Path, capsys) -> None
     # the runs overlaid, as figure 7.7 overlays its two laws
     for name in ("offset.png", "orientation_error.png", "steering.png", "trajectory.png"):
         assert len(list(out.glob(f"batch/*/{name}"))) == 1, name
+    assert not list(out.glob("batch/*/wheel_speeds.png"))  # steered runs: no wheel speeds
     assert main([*argv[:3], "nonlinear,telepathy", "--out", str(tmp_path / "no")]) == 2
     assert "controller.name" in capsys.readouterr().err
     assert not (tmp_path / "no").exists()
+
+
+def test_batch_overlays_diffdrive_wheel_speeds(tmp_path: Path, capsys) -> None:
+    """A batch of differential-drive runs gets wheel_speeds.png beside the other overlays.
+    Its lines are the recorded wheel speeds: on a left circle of radius R at V, from on the
+    path, omega_L,R = V (1 -+ d / R) / r (the wheels' rolling speeds at the half track d)."""
+    import matplotlib.pyplot as plt
+
+    from concic.commands.batch import wheel_speed_figure
+    from concic.vehicles import resolve_vehicle
+
+    radius = 2.0
+    speeds = {"dd_slow": 0.5, "dd_fast": 0.8}
+    files = []
+    for name, speed in speeds.items():
+        data = {
+            "name": name,
+            "plant": "kinematic",
+            "vehicle": {"preset": "diffdrive"},
+            "path": {"shape": "circle", "radius_m": radius, "direction": "left"},
+            "speed": {"speed_mps": speed},
+            "controller": {"name": "diffdrive"},
+            "simulation": {"duration_s": 3.0},
+        }
+        files.append(str(write(tmp_path, data, f"{name}.toml")))
+    out = tmp_path / "out"
+    assert main(["batch", *files, "--jobs", "1", "--out", str(out)]) == 0
+    assert "comparison figures" in capsys.readouterr().out
+    assert len(list(out.glob("batch/*/wheel_speeds.png"))) == 1
+
+    v = resolve_vehicle("diffdrive")
+    d, r = v.half_track_m, v.wheel_radius_m
+    runs = [(name, read_series(next(out.glob(f"{name}/*/run.rrd")))) for name in speeds]
+    fig = wheel_speed_figure(runs)
+    lines = {line.get_gid() or line.get_label(): line for line in fig.axes[0].get_lines()}
+    for name, speed in speeds.items():
+        for side, sign in (("left", -1.0), ("right", 1.0)):
+            expected = speed * (1.0 + sign * d / radius) / r
+            for label in (f"{name} {side}", f"{name} {side} command"):
+                y = np.asarray(lines[label].get_ydata())
+                assert y[-1] == pytest.approx(expected, rel=1e-3), label
+    plt.close(fig)
+    # steered runs have no wheel-speed commands: nothing to draw
+    assert wheel_speed_figure([("steered", {"steering/front_rad": ([0.0], [0.0])})]) is None
 
 
 def test_batch_refuses_before_running_anything(tmp_path: Path, capsys) -> None:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+from pathlib import Path
 from typing import Any
 
 from concic.commands._common import (
@@ -213,6 +214,59 @@ def format_table(summaries: list[dict[str, Any]]) -> str:
     return "\n".join(line.rstrip() for line in lines)
 
 
+# a differential drive's recording: the held wheel-speed commands and the wheels' speeds
+WHEEL_COMMAND_KEYS = ("steering/wheel_command/left_radps", "steering/wheel_command/right_radps")
+WHEEL_SPEED_KEYS = ("tyres/wheel_speed_radps/drive_left", "tyres/wheel_speed_radps/drive_right")
+
+
+def wheel_speed_figure(runs: list[tuple[str, dict[str, tuple[Any, Any]]]]) -> Any | None:
+    """Drive-wheel speeds against time, overlaid: a differential drive steers by them, so
+    this is its version of the steering-angle overlay (which reads 0 for it). One line
+    style per run, one colour per side; the commands thin and stepped, as they are held.
+
+    ``runs``: (label, series read back from the recording); runs without wheel-speed
+    commands (steered vehicles) are left out. None when no run is a differential drive.
+    """
+    from concic.run_figures import _STYLES, _figure
+
+    drives = [(label, s) for label, s in runs if all(k in s for k in WHEEL_COMMAND_KEYS)]
+    if not drives:
+        return None
+    fig, ax = _figure("Drive wheel speeds", "wheel speed (rad/s)")
+    for i, (label, series) in enumerate(drives):
+        style = _STYLES[i % len(_STYLES)]
+        for side, colour, speed_key, cmd_key in zip(
+            ("left", "right"), ("C0", "C1"), WHEEL_SPEED_KEYS, WHEEL_COMMAND_KEYS, strict=True
+        ):
+            if speed_key in series:
+                t, w = series[speed_key]
+                ax.plot(t, w, style, color=colour, label=f"{label} {side}")
+            t, w = series[cmd_key]
+            (cmd,) = ax.step(t, w, style, where="post", color=colour, lw=0.7, alpha=0.6)
+            cmd.set_gid(f"{label} {side} command")  # kept out of the legend: one entry below
+    ax.plot([], [], "-", color="0.4", lw=0.7, alpha=0.6, label="thin: commands")
+    ax.legend(loc="best", fontsize="x-small")
+    return fig
+
+
+def write_wheel_speed_comparison(summaries: list[dict[str, Any]], out_dir: Path) -> Path | None:
+    """``wheel_speeds.png`` beside the batch's other overlays when a run is a differential
+    drive (read back from each run's ``run.rrd``, as ``write_comparison`` does)."""
+    from concic.recording import read_series
+    from concic.run_figures import _save
+
+    runs = []
+    for s in summaries:
+        rrd = Path(s.get("run_dir", "")) / "run.rrd"
+        if s.get("run_dir") and rrd.is_file():
+            runs.append((f"{s['scenario']} ({s['controller']})", read_series(rrd)))
+    fig = wheel_speed_figure(runs)
+    if fig is None:
+        return None
+    out_dir.mkdir(parents=True, exist_ok=True)
+    return _save(fig, out_dir / "wheel_speeds.png")
+
+
 def _controller_list(text: str | None) -> list[str] | None:
     if text is None:
         return None
@@ -237,13 +291,14 @@ def _run(args: argparse.Namespace) -> int:
     comparison = []
     if not args.no_figures and len(summaries) > 1:
         import time
-        from pathlib import Path
 
         from concic.run_figures import write_comparison
 
         root = Path(args.out or "runs")
         stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
         comparison = write_comparison(summaries, root / "batch" / stamp)
+        wheels = write_wheel_speed_comparison(summaries, root / "batch" / stamp)
+        comparison += [wheels] if wheels is not None else []
     if args.json:
         print_json(summaries)
     else:
