@@ -165,12 +165,19 @@ def test_lateral_pulse_pushes_left_and_nothing_moves_before_it() -> None:
     during = (result.time_s > 1.0) & (result.time_s <= 1.2)
     lateral = result.signal("lateral_speed_mps")
     assert np.all(lateral[during] > 0.0)
-    # in the first physics step of the pulse the tyres have not built up force yet
-    # (V_w is still ~0, slip lags by M V / sum C ~ 14 ms), so V_w' ~ F / M
+    # in the first physics step of the pulse the tyres only start to build up force: from
+    # rest, V_w' = F / M - V_w / tau with tau = M V / sum C = 14 ms (the yaw coupling enters
+    # at second order in dt), so over the step dt the mean V_w' is (F / M) (1 - e^-x) / x,
+    # x = dt / tau = 0.07: 3.4 % below F / M (measured within 1.2e-4 of it)
+    v = scenario.vehicle
     i0 = int(np.searchsorted(result.time_s, 1.0 - 1e-9))
     assert result.time_s[i0] == pytest.approx(1.0)
-    accel0 = (lateral[i0 + 1] - lateral[i0]) / (result.time_s[i0 + 1] - result.time_s[i0])
-    assert accel0 == pytest.approx(200.0 / scenario.vehicle.mass_kg, rel=0.1)
+    dt = result.time_s[i0 + 1] - result.time_s[i0]
+    accel0 = (lateral[i0 + 1] - lateral[i0]) / dt
+    sum_c = v.cornering_stiffness_front_n_per_rad + v.cornering_stiffness_rear_n_per_rad
+    x = dt * sum_c / (v.mass_kg * scenario.speed.speed_mps)
+    expected = 200.0 / v.mass_kg * (1.0 - math.exp(-x)) / x
+    assert accel0 == pytest.approx(expected, rel=2e-3)
     assert result.offset_m[-1] > 0.0
 
 
