@@ -37,6 +37,36 @@ def test_concic3_values_of_vehicles_md():
     assert v.cornering_stiffness_front_n_per_rad == v.cornering_stiffness_rear_n_per_rad == 3500.0
     assert (v.roll_stiffness_nm_per_rad, v.roll_damping_nms_per_rad) == (3400.0, 70.0)
     assert v.steer_lag_s == 0.1
+    # the rest of vehicles.md's table, which the MuJoCo model and the plants are built from
+    assert (v.roll_arm_m, v.cg_height_m, v.half_track_m, v.caster_x_m) == (0.12, 0.30, 0.30, 0.0)
+    assert (v.wheel_radius_m, v.wheel_inertia_kgm2) == (0.075, 0.0056)
+    assert (v.caster_wheel_radius_m, v.caster_trail_m, v.rolling_resistance) == (0.05, 0.03, 0.015)
+    assert v.max_steer_rad == pytest.approx(math.radians(45.0), abs=1e-3)  # 0.785 in the file
+    assert (v.body_length_m, v.body_width_m, v.body_height_m) == (1.0, 0.65, 0.5)
+    assert (v.nominal_speed_mps, v.max_speed_mps) == (1.0, 2.0)
+
+
+def test_diffdrive_and_car_values_of_vehicles_md():
+    dd = PRESETS["diffdrive"]
+    assert (dd.mass_kg, dd.yaw_inertia_kgm2, dd.wheel_radius_m) == (150.0, 18.0, 0.075)
+    drive = [w for w in dd.wheels() if not w.caster]
+    assert [w.cornering_stiffness_n_per_rad for w in drive] == [3500.0, 3500.0]
+    assert sorted((w.x_m, w.y_m) for w in dd.wheels() if w.caster) == [(-0.4, 0.0), (0.4, 0.0)]
+    for name, c_f, c_r in (("car_us", 110_000.0, 120_000.0), ("car_os", 145_000.0, 85_000.0)):
+        v = PRESETS[name]
+        assert (v.mass_kg, v.yaw_inertia_kgm2, v.cg_to_front_m, v.cg_to_rear_m) == (
+            1500.0,
+            2500.0,
+            1.1,
+            1.6,
+        )
+        assert (2 * v.half_track_m, v.wheel_radius_m) == (1.5, 0.3)
+        assert (v.cornering_stiffness_front_n_per_rad, v.cornering_stiffness_rear_n_per_rad) == (
+            c_f,
+            c_r,
+        )
+        assert (v.sprung_mass_kg, v.roll_arm_m, v.roll_inertia_kgm2) == (1350.0, 0.45, 450.0)
+        assert (v.roll_stiffness_nm_per_rad, v.roll_damping_nms_per_rad) == (60_000.0, 4_000.0)
 
 
 def test_roll_number_concic3_is_0150():
