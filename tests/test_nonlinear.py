@@ -217,7 +217,8 @@ def test_steady_left_turn_of_bicycle3_rolls_out():
     p = nl.BicycleParams(v)
     x0 = np.zeros(8)
     x0[nl.I_VU] = 1.0
-    rhs = _hold_speed(nl.bicycle3, p, 1.0, (0.1, 0.0), 2)
+    delta = 0.1
+    rhs = _hold_speed(nl.bicycle3, p, 1.0, (delta, 0.0), 2)
     sol = solve_ivp(rhs, (0, 4.0), x0, method="LSODA", rtol=1e-9, atol=1e-12)
     x = sol.y[:, -1]
     om, phi, vu = x[nl.I_OMEGA], x[nl.I_PHI], x[nl.I_VU]
@@ -226,8 +227,10 @@ def test_steady_left_turn_of_bicycle3_rolls_out():
     ms_h = v.sprung_mass_kg * v.roll_arm_m
     expected = ms_h * vu * om / (ms_h * GRAVITY_MPS2 - v.roll_stiffness_nm_per_rad)
     assert phi == pytest.approx(expected, rel=1e-3)
-    # yaw rate near the linear steady gain (small angle, slow speed)
-    assert om == pytest.approx(0.1 * lin.steady_yaw_rate_gain(v, 1.0), rel=0.02)
+    # yaw rate at the linear steady gain up to the linearisation's second-order terms
+    # (1 - cos delta, tan and atan of the slips): relative error <= delta^2 = 1e-2 (measured
+    # 2.7e-3; the same bound test_compare's steer sweep shows)
+    assert om == pytest.approx(delta * lin.steady_yaw_rate_gain(v, 1.0), rel=delta**2)
 
 
 def test_caster_settles_with_its_contact_rolling_along_the_heading():
