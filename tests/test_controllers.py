@@ -21,7 +21,6 @@ from functools import cache
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
-from scipy.linalg import expm
 
 from concic.closed_loop import simulate
 from concic.dynamics.kinematic import body_velocities
@@ -73,29 +72,79 @@ def char_poly(name: str, params: dict, speed: float) -> np.ndarray:
     raise AssertionError(name)
 
 
-def linear_settle_time_s(poly: np.ndarray, speed: float = SPEED) -> float:
-    """Last time |e_d| > 1 cm for the linear loop from e_d = 0.2 m, e_d' = V sin(pi/8).
+def lag_loop_gain(name: str, speed: float = SPEED) -> np.ndarray:
+    """K with delta_cmd = -K [e_d, V_w, Omega, e_theta], each law linearised on a straight
+    from its docstring's formula (not from its code): proportional [k_d, 0, 0, k_theta];
+    nonlinear delta_0 = (a Omega - V e_theta) / V, so [g K_2, 0, -g K_1 a / V, g K_1];
+    pure pursuit delta = -(2 L / l_d^2)(y + l_d e_theta) with the rear-axle offset
+    y = e_d - b e_theta; Stanley -k_h e_theta - k (e_d + a e_theta) / (v_soft + V)."""
+    ctrl = resolve_controller(name, STEERING[name])
+    p = ctrl.params
+    a, b, wb = V3.cg_to_front_m, V3.cg_to_rear_m, V3.wheelbase_m
+    if name == "proportional":
+        return np.array([p.k_offset_rad_per_m, 0.0, 0.0, p.k_heading])
+    if name == "nonlinear":
+        return np.array([p.g * p.k_2, 0.0, -p.g * p.k_1 * a / speed, p.g * p.k_1])
+    if name == "pure_pursuit":
+        ld = ctrl.lookahead_m(speed)
+        c = 2.0 * wb / ld**2
+        return np.array([c, 0.0, 0.0, c * (ld - b)])
+    if name == "stanley":
+        c = p.k_per_s / (p.softening_speed_mps + speed)
+        return np.array([c, 0.0, 0.0, p.k_heading + c * a])
+    raise AssertionError(name)
 
-    e_d'(0) is the plant's: it starts with zero steer (the lag holds it there).
-    """
-    a = np.array([[0.0, 1.0], [-poly[2], -poly[1]]])
-    step = expm(a * 0.01)
-    x = np.array([E0, speed * math.sin(TH0)])
-    last = 0.0
-    for k in range(4000):
-        if abs(x[0]) > 0.01:
-            last = k * 0.01
-        x = step @ x
-    return last
+
+def lag_loop_matrix(name: str, kind: str, speed: float = SPEED) -> np.ndarray:
+    """Closed-loop matrix on [e_d, e_theta, delta] (kinematic plant: V_w = V b delta / L,
+    Omega = V delta / L, equations.md's no-slip constraints) or on [e_d, V_w, Omega,
+    e_theta, delta] (nonlinear3: the linear tyre model of equations.md), both with the
+    plant's first-order steering lag delta' = (delta_cmd - delta) / tau."""
+    k, v, tau = lag_loop_gain(name, speed), speed, V3.steer_lag_s
+    a_, b, wb = V3.cg_to_front_m, V3.cg_to_rear_m, V3.wheelbase_m
+    if kind == "kinematic":
+        on_delta = k[1] * v * b / wb + k[2] * v / wb  # V_w and Omega are delta's here
+        return np.array(
+            [
+                [0.0, v, v * b / wb],
+                [0.0, 0.0, v / wb],
+                [-k[0] / tau, -k[3] / tau, -(1.0 + on_delta) / tau],
+            ]
+        )
+    m, iz = V3.mass_kg, V3.yaw_inertia_kgm2
+    cf, cr = V3.cornering_stiffness_front_n_per_rad, V3.cornering_stiffness_rear_n_per_rad
+    a_mat = np.array(
+        [
+            [0.0, 1.0, 0.0, v, 0.0],
+            [0.0, -(cf + cr) / (m * v), (b * cr - a_ * cf) / (m * v) - v, 0.0, cf / m],
+            [
+                0.0,
+                (b * cr - a_ * cf) / (iz * v),
+                -(a_ * a_ * cf + b * b * cr) / (iz * v),
+                0.0,
+                a_ * cf / iz,
+            ],
+            [0.0, 0.0, 1.0, 0.0, 0.0],
+            [-k[0] / tau, -k[1] / tau, -k[2] / tau, -k[3] / tau, -1.0 / tau],
+        ]
+    )
+    return a_mat
 
 
-def settle_bound_s(poly: np.ndarray) -> float:
-    """The time each controller is given: the linear, lag-free loop's 1 cm time, widened.
-
-    The plants add the steering lag (0.1 s), tyre lag (nonlinear3) and the
-    22.5 degree heading error is beyond the small-angle range: 1.5 x + 1 s.
-    """
-    return 1.5 * linear_settle_time_s(poly) + 1.0
+def linear_last_time_s(name: str, kind: str, row: str = "e_d", level: float = 0.01) -> float:
+    """Last time |e_d| (or |e_theta|) >= level of the linear lag loop from the figure 7.7 state
+    (e_d = 0.2 m, e_theta = pi/8, no steer, no slip): x(t) = sum c_i v_i exp(lambda_i t),
+    V c = x(0), from the eigenvalues and eigenvectors, evaluated on a 1 ms grid."""
+    a_cl = lag_loop_matrix(name, kind)
+    lam, vec = np.linalg.eig(a_cl)
+    assert np.max(lam.real) < 0.0
+    heading = 1 if kind == "kinematic" else 3
+    x0 = np.zeros(a_cl.shape[0])
+    x0[0], x0[heading] = E0, TH0
+    weights = np.linalg.solve(vec, x0) * vec[0 if row == "e_d" else heading]
+    times = np.arange(0.0, 20.0, 0.001)
+    signal = (np.exp(np.outer(times, lam)) @ weights).real
+    return float(times[np.flatnonzero(np.abs(signal) >= level)[-1] + 1])
 
 
 # --- runs -----------------------------------------------------------------------------
@@ -145,24 +194,31 @@ def sign_changes(e: np.ndarray, band: float = 0.02) -> int:
 @pytest.mark.parametrize("kind", ["kinematic", "nonlinear3"])
 @pytest.mark.parametrize("name", list(STEERING))
 def test_fig_7_7_case_converges_within_justified_time(kind, name):
-    bound = settle_bound_s(char_poly(name, STEERING[name], SPEED))
-    assert bound < 14.0  # the run below covers it
+    """The run's last 1 cm time is the linear lag loop's (eigenvalues and eigenvectors, for
+    the exact initial state, plant lag included) to within 10 %, test_lqr's margin, here for
+    what the linear loop leaves out: sin/cos of the 22.5 degree heading error (cos = 0.92),
+    the control step's hold (a mean delay of 0.01 s, 10 % of the lag) and Stanley's first
+    commands at the steer limit. Measured: within 3.5 % for every case. Scaling a law's
+    steer by 0.8 or 1.2 moves the time by 12-56 % (proportional, nonlinear, pure pursuit);
+    Stanley's is set by the heading pole near -V / L and moves by under 3 %."""
+    t_lin = linear_last_time_s(name, kind)
+    assert 1.0 < t_lin < 14.0  # the run below covers it, and it is not trivially short
     trace = run(kind, name, tuple(STEERING[name].items()))
-    after = trace.time_s >= bound
-    assert np.all(np.abs(trace.offset_m[after]) < 0.01), (
-        f"{name} on {kind}: |e_d| {np.max(np.abs(trace.offset_m[after])):.4f} m after {bound:.2f} s"
+    t_run = float(trace.time_s[np.flatnonzero(np.abs(trace.offset_m) >= 0.01)[-1]])
+    assert 0.9 * t_lin <= t_run <= 1.1 * t_lin, (
+        f"{name} on {kind}: last 1 cm at {t_run:.2f} s, linear loop {t_lin:.2f} s"
     )
-    # it converged rather than drifted off: heading settles too, steering stays within limits
+    after = trace.time_s >= 1.1 * t_lin
+    assert np.all(np.abs(trace.offset_m[after]) < 0.01)
+    # it converged rather than drifted off: the heading is under 0.02 rad from 10 % past the
+    # linear loop's own 0.02 rad time, and steering stays within limits
+    after = trace.time_s >= 1.1 * linear_last_time_s(name, kind, "e_theta", 0.02)
     assert np.all(np.abs(trace.heading_error_rad[after]) < 0.02)
     assert np.all(np.abs(trace.command("front_steer_rad")) <= V3.max_steer_rad + 1e-12)
 
 
 def test_differential_drive_converges_from_the_same_errors():
-    poly = char_poly("diffdrive", {}, SPEED)
-    bound = settle_bound_s(poly)
     trace = run("kinematic", "diffdrive", (), "diffdrive")
-    after = trace.time_s >= bound
-    assert np.all(np.abs(trace.offset_m[after]) < 0.01)
     # the wheel-speed mean holds the commanded speed: V = r (w_R + w_L) / 2
     w = trace.command("left_wheel_radps") + trace.command("right_wheel_radps")
     assert np.allclose(0.5 * DD.wheel_radius_m * w, SPEED, atol=1e-9)
@@ -183,6 +239,7 @@ def test_differential_drive_converges_from_the_same_errors():
     t_ref = ts[np.flatnonzero(np.abs(ref) > 0.01)[-1]]
     t_run = trace.time_s[np.flatnonzero(np.abs(trace.offset_m) > 0.01)[-1]]
     assert t_run == pytest.approx(t_ref, abs=3 * CONTROL_DT)
+    assert np.all(np.abs(trace.offset_m[trace.time_s >= t_ref + 3 * CONTROL_DT]) < 0.01)
 
 
 # --- nonlinear law against proportional (thesis 7.2.3) ---------------------------------------
