@@ -10,7 +10,9 @@ Python API (for notebooks)::
 The loop is the closed loop of ``concic.closed_loop`` (observe, command, hold
 for a whole number of physics steps) with what a scenario adds around it:
 the speed reference, external forces, a steering misalignment, noisy, biased
-and delayed measurements of the path errors, termination and recording.
+and delayed measurements of the path errors (``concic.scenario_inputs``),
+termination and recording (series layout: ``concic.series``). The summary's
+metrics are ``concic.metrics``, its provenance ``concic.provenance``.
 Everything random comes from ``numpy.random.default_rng(scenario.seed)``: the
 same scenario and seed give the same numbers.
 """
@@ -21,7 +23,6 @@ import math
 import shutil
 import sys
 import time
-from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,205 +31,19 @@ from typing import Any
 import numpy as np
 
 from concic.errors import InputError, SimulationError
-from concic.scenario import Scenario, SpeedSpec, build_path, load_scenario
-from concic.types import (
-    Observation,
-    PathErrors,
-    SteerCommand,
-    WheelSpeedCommand,
-    signal_names,
-    state_to_row,
-)
+from concic.metrics import _travelled, summarize
+from concic.projection import project_rows
+from concic.provenance import git_revision
+from concic.scenario import Scenario, build_path, load_scenario
+from concic.scenario_inputs import ErrorSensor, ScenarioController, SpeedReference, disturbance_at
+from concic.series import series_columns
+from concic.types import Observation, SteerCommand, signal_names, state_to_row
 
-SETTLE_BAND_M = 0.02
 STATUSES = ("completed", "left_path", "diverged", "interrupted")
 # simulated seconds between recording flushes: each send_columns call has a fixed cost, so
 # fewer, larger blocks are cheaper; Ctrl-C and failures still flush everything, only a hard
 # kill loses up to this much of the recording
 FLUSH_EVERY_S = 15.0
-
-
-# --- speed reference -----------------------------------------------------------------
-
-
-# jerk bound of the curvature speed reference's S-curve: see SpeedReference
-SPEED_REF_MAX_JERK_MPS3 = 0.1
-
-
-class SpeedReference:
-    """The speed the vehicle is asked to hold: constant, a profile, or curvature-limited.
-
-    Curvature regulation (the chapter 9 speed regulator, lost text; derived
-    in ``controllers.speed``, the one implementation shared with the
-    ``speed_regulated`` controller): v_target = min(v_max, sqrt(a_lat,max /
-    |kappa|max)) with |kappa|max taken over the previewed stretch [s, s +
-    preview], clamped to v_min and rate-limited by the acceleration and
-    deceleration bounds and jerk-limited (an S-curve, ``RateLimiter`` with
-    ``max_jerk_mps3``).
-
-    Why the jerk bound: the plants' PI speed loop (both poles at -w, w = 4
-    1/s by default) has error E(s) = s^2 / (s + w)^2 times the reference, so
-    a reference acceleration that drops from a to 0 at once (a ramp's corner)
-    leaves the speed a / (e w) past the ramp's end (0.046 m/s for 0.5 m/s^2),
-    and one that jumps from 0 to a overshoots a by e^-2 = 13.5 %. With the
-    acceleration changing at most at j, the error is the jerk through t
-    e^(-w t) (whose integral is 1/w^2), so the speed passes its target by at
-    most j / w^2, and the acceleration passes a by at most j / (e w) (the
-    largest integral of (1 - w t) e^(-w t)). The default j = 0.1 m/s^3 keeps
-    these at 6.3 mm/s (under 1 % of any speed step above 0.63 m/s, e.g. 0.4 %
-    of the spiral's 0.3 -> 2 m/s) and 0.0092 m/s^2 (under 2 % of a 0.5 m/s^2
-    bound) for w = 4.
-    """
-
-    def __init__(
-        self,
-        spec: SpeedSpec,
-        path: Any,
-        control_dt_s: float,
-        max_jerk_mps3: float = SPEED_REF_MAX_JERK_MPS3,
-    ) -> None:
-        from controllers.speed import RateLimiter
-
-        self.spec = spec
-        self.path = path
-        self.dt = control_dt_s
-        self._limiter = RateLimiter(spec.max_accel_mps2, spec.max_decel_mps2, max_jerk_mps3)
-        if spec.mode == "profile":
-            pts = np.asarray(spec.points, dtype=float)
-            self._x, self._vals = pts[:, 0], pts[:, 1]
-
-    def start(self, speed_mps: float) -> None:
-        """Seed the rate limiter with the vehicle's initial speed.
-
-        Without it the limiter starts at its first target, so a vehicle that
-        starts slower than the regulated speed is commanded a step to it (and
-        its speed loop accelerates well past the acceleration bound).
-        """
-        self._limiter.reset(speed_mps)
-
-    def target(self, t_s: float, s_m: float) -> float:
-        from controllers.speed import curvature_speed_limit
-
-        spec = self.spec
-        if spec.mode == "constant":
-            return spec.speed_mps
-        if spec.mode == "profile":
-            x = t_s if spec.along == "time" else s_m
-            return float(np.interp(x, self._x, self._vals))
-        return curvature_speed_limit(
-            self.path,
-            s_m,
-            preview_m=spec.preview_m,
-            max_speed_mps=spec.max_speed_mps,
-            max_lateral_accel_mps2=spec.max_lateral_accel_mps2,
-            min_speed_mps=spec.min_speed_mps,
-        )
-
-    def __call__(self, t_s: float, s_m: float) -> float:
-        target = self.target(t_s, s_m)
-        if self.spec.mode != "curvature":
-            return target
-        return self._limiter(target, self.dt)
-
-
-# --- sensors and disturbances ------------------------------------------------------------
-
-
-class ErrorSensor:
-    """Measured path errors: true errors + bias + Gaussian noise, delayed by whole steps."""
-
-    def __init__(self, scenario: Scenario, rng: np.random.Generator) -> None:
-        d = scenario.disturbances
-        self.d = d
-        self.rng = rng
-        steps = round(d.measurement_delay_s / scenario.simulation.control_dt_s)
-        self._queue: deque[PathErrors] = deque(maxlen=steps + 1)
-
-    def __call__(self, true: PathErrors) -> PathErrors:
-        d = self.d
-        # draw both every step so the noise sequence does not depend on which std is zero
-        n_off, n_head = self.rng.standard_normal(2)
-        measured = PathErrors(
-            s_m=true.s_m,
-            offset_m=true.offset_m + d.offset_bias_m + d.offset_noise_std_m * n_off,
-            heading_error_rad=true.heading_error_rad
-            + d.heading_bias_rad
-            + d.heading_noise_std_rad * n_head,
-            curvature_per_m=true.curvature_per_m,
-            path_heading_rad=true.path_heading_rad,
-        )
-        self._queue.append(measured)
-        return self._queue[0]  # until the queue fills, the oldest measurement is held
-
-
-def disturbance_at(scenario: Scenario, t_s: float) -> tuple[float, float]:
-    """Body-frame lateral force (N) and yaw moment (N m) acting at time t."""
-    d = scenario.disturbances
-    force = d.side_wind_n
-    moment = d.side_wind_n * d.side_wind_arm_m
-    for p in d.pulses:
-        if p.start_s <= t_s < p.start_s + p.duration_s:
-            force += p.force_n
-    return force, moment
-
-
-# --- vectorised projection (physics-rate errors) -------------------------------------------
-
-
-def _path_state_many(path: Any, s: np.ndarray) -> tuple[np.ndarray, ...]:
-    """x, y, heading, curvature at many arc lengths, the same Hermite scheme as ``Path``."""
-    s_nodes = path.s_m
-    length = path.length_m
-    s = np.mod(s, length) if path.closed else np.asarray(s, dtype=float)
-    sc = np.clip(s, 0.0, length)
-    i = np.clip(np.searchsorted(s_nodes, sc, side="right") - 1, 0, len(s_nodes) - 2)
-    h = s_nodes[i + 1] - s_nodes[i]
-    u = (sc - s_nodes[i]) / h
-    th0, th1 = path.heading_rad[i], path.heading_rad[i + 1]
-    k0, k1 = path.curvature_per_m[i], path.curvature_per_m[i + 1]
-    u2, u3 = u * u, u * u * u
-    h00, h10, h01, h11 = 2 * u3 - 3 * u2 + 1, u3 - 2 * u2 + u, -2 * u3 + 3 * u2, u3 - u2
-    x = h00 * path.x_m[i] + h10 * h * np.cos(th0) + h01 * path.x_m[i + 1] + h11 * h * np.cos(th1)
-    y = h00 * path.y_m[i] + h10 * h * np.sin(th0) + h01 * path.y_m[i + 1] + h11 * h * np.sin(th1)
-    th = h00 * th0 + h10 * h * k0 + h01 * th1 + h11 * h * k1
-    k = (1.0 - u) * k0 + u * k1
-    if not path.closed:
-        # straight extensions beyond the ends, as Path does
-        ds = s - sc
-        beyond = ds != 0.0
-        if np.any(beyond):
-            x = np.where(beyond, x + ds * np.cos(th), x)
-            y = np.where(beyond, y + ds * np.sin(th), y)
-            k = np.where(beyond, 0.0, k)
-    return x, y, th, k
-
-
-def project_rows(
-    path: Any, x: np.ndarray, y: np.ndarray, yaw: np.ndarray, s_hint: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(s, e_d, e_theta, kappa) of many poses, Newton from nearby hints (the last control s).
-
-    The hints come from the warm-started ``PathTracker`` so each row stays on
-    its own branch; the Newton step is the one ``Path.project`` takes.
-    """
-    s = np.asarray(s_hint, dtype=float).copy()
-    for _ in range(5):
-        px, py, th, k = _path_state_many(path, s)
-        c, sn = np.cos(th), np.sin(th)
-        dx, dy = x - px, y - py
-        along = dx * c + dy * sn
-        offset = -dx * sn + dy * c
-        denom = 1.0 - k * offset
-        step = np.where(denom > 0.2, along / np.where(denom > 0.2, denom, 1.0), along)
-        s = s + np.clip(step, -0.5, 0.5)
-        if not path.closed:
-            s = np.clip(s, 0.0, path.length_m)
-    px, py, th, k = _path_state_many(path, s)
-    offset = -(x - px) * np.sin(th) + (y - py) * np.cos(th)
-    heading_err = np.remainder(yaw - th + np.pi, 2.0 * np.pi) - np.pi
-    if path.closed:
-        s = np.mod(s, path.length_m)
-    return s, offset, heading_err, k
 
 
 # --- result ------------------------------------------------------------------------------
@@ -306,65 +121,6 @@ class RunResult:
         return self.scenario.vehicle.layout is Layout.DIFFDRIVE
 
 
-# plant signal -> series name; the parent path is the recording entity (one row of scalars
-# per time, all channels of an entity at one rate), the leaf the channel's name
-_SIGNAL_SERIES = {
-    "x_m": "body/pose/x_m",
-    "y_m": "body/pose/y_m",
-    "yaw_rad": "body/pose/yaw_rad",
-    "forward_speed_mps": "speed/forward_mps",
-    "lateral_speed_mps": "speed/lateral_mps",
-    "yaw_rate_radps": "body/motion/yaw_rate_radps",
-    "lateral_accel_mps2": "body/motion/lateral_accel_mps2",
-    "roll_rad": "body/roll/roll_rad",
-    "roll_rate_radps": "body/roll/roll_rate_radps",
-    "front_steer_rad": "steering/front_rad",
-    "rear_steer_rad": "steering/rear_rad",
-}
-
-
-def series_columns(
-    t: np.ndarray,
-    tc: np.ndarray,
-    signals: np.ndarray,
-    names: Sequence[str],
-    *,
-    errors: tuple[np.ndarray, ...],
-    control: tuple[np.ndarray, ...],
-    wheel_commands: np.ndarray | None = None,
-) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """The recording's series: physics-rate ones at ``t``, control-rate ones at ``tc``.
-
-    Keys are ``<entity>/<channel>``; the channels of one entity share one time
-    base, so the recorder sends each entity as one row of scalars per time.
-    What changes only at control instants (commands, held between them; the
-    measured errors; the path point) is recorded at the control rate: the same
-    information in a tenth of the rows.
-    """
-    offset, heading = errors
-    meas_off, meas_head, v_ref, front_cmd, rear_cmd, speed_cmd, s_m, kappa = control
-    out = {
-        "errors/offset_m": (t, offset),
-        "errors/heading_error_rad": (t, heading),
-        "errors/measured/offset_m": (tc, meas_off),
-        "errors/measured/heading_error_rad": (tc, meas_head),
-        "path/s_m": (tc, s_m),
-        "path/curvature_per_m": (tc, kappa),
-        "steering/command/front_rad": (tc, front_cmd),
-        "steering/command/rear_rad": (tc, rear_cmd),
-        "speed/command/speed_mps": (tc, speed_cmd),
-        "speed/reference/speed_mps": (tc, v_ref),
-    }
-    if wheel_commands is not None:  # differential drive steers by its wheel speeds
-        out["steering/wheel_command/left_radps"] = (tc, wheel_commands[:, 0])
-        out["steering/wheel_command/right_radps"] = (tc, wheel_commands[:, 1])
-    for i, name in enumerate(names):
-        # per-wheel channels are "<signal>/<wheel>": one entity per signal, a channel per wheel
-        key = _SIGNAL_SERIES.get(name, f"tyres/{name}" if "/" in name else f"body/other/{name}")
-        out[key] = (t, signals[:, i])
-    return out
-
-
 # --- the loop ---------------------------------------------------------------------------
 
 
@@ -413,46 +169,6 @@ def _load_controller(scenario: Scenario) -> Any:
     from controllers import resolve_controller
 
     return resolve_controller(scenario.controller.name, dict(scenario.controller.params))
-
-
-def _controller_preview(controller: Any) -> tuple[float, ...]:
-    from concic.closed_loop import DEFAULT_PREVIEW_M
-
-    wanted = getattr(controller, "preview_distances_m", None)
-    return tuple(wanted) if wanted else DEFAULT_PREVIEW_M
-
-
-class ScenarioController:
-    """The scenario's controller with what the scenario adds to its command.
-
-    Fills the speed reference when the controller leaves the speed open and
-    adds the steering misalignment (``disturbances.steer_offset_rad``) to the
-    front command: the controller never knows about either.
-    """
-
-    def __init__(self, inner: Any, steer_offset_rad: float) -> None:
-        self.inner = inner
-        self.steer_offset_rad = steer_offset_rad
-        self.preview_distances_m = _controller_preview(inner)
-
-    def reset(self, vehicle: Any, path: Any) -> None:
-        self.inner.reset(vehicle, path)
-
-    def __call__(self, obs: Observation) -> Any:
-        cmd = self.inner(obs)
-        if isinstance(cmd, WheelSpeedCommand):
-            return cmd
-        if not isinstance(cmd, SteerCommand):
-            raise SimulationError(obs.time_s, f"controller returned {cmd!r}, not a Command")
-        speed = cmd.speed_mps
-        if speed is None and cmd.drive_torque_nm is None:
-            speed = obs.speed_ref_mps
-        return SteerCommand(
-            front_steer_rad=cmd.front_steer_rad + self.steer_offset_rad,
-            rear_steer_rad=cmd.rear_steer_rad,
-            speed_mps=speed,
-            drive_torque_nm=cmd.drive_torque_nm,
-        )
 
 
 class _Progress:
@@ -721,141 +437,6 @@ def simulate(
     )
     result.summary = summarize(result, revision)
     return result
-
-
-def _travelled(s: np.ndarray, path: Any) -> float:
-    """Arc length progressed, counting laps of a closed path."""
-    if len(s) < 2:
-        return 0.0
-    ds = np.diff(s)
-    if path.closed:
-        ds = np.remainder(ds + 0.5 * path.length_m, path.length_m) - 0.5 * path.length_m
-    return float(np.sum(ds))
-
-
-# --- metrics ------------------------------------------------------------------------------
-
-
-def settling_time_s(t: np.ndarray, e: np.ndarray, band: float = SETTLE_BAND_M) -> float | None:
-    """First time after which |e| stays within ``band`` to the end; None if it never does."""
-    outside = np.flatnonzero(np.abs(e) > band)
-    if outside.size == 0:
-        return float(t[0])
-    last = int(outside[-1])
-    if last == len(e) - 1:
-        return None
-    return float(t[last + 1])
-
-
-def wheel_speed_effort(
-    control_time_s: np.ndarray, wheel_cmd_radps: np.ndarray, end_time_s: float
-) -> float:
-    """Steering effort of a differential drive: integral of (omega_R - omega_L)^2 dt (rad^2/s).
-
-    The wheel-speed difference is what turns a differential drive (yaw rate
-    r (omega_R - omega_L) / (2 d)), as the steering angle turns a steered
-    vehicle, so this is the counterpart of the integral of delta^2. The
-    commands are held between control instants (zero-order hold), so the
-    integral is a sum over the holds; the last one lasts to the run's end.
-    """
-    if len(control_time_s) == 0:
-        return 0.0
-    diff = wheel_cmd_radps[:, 1] - wheel_cmd_radps[:, 0]
-    ends = np.append(control_time_s[1:], max(end_time_s, float(control_time_s[-1])))
-    return float(np.sum(diff**2 * (ends - control_time_s)))
-
-
-def time_decimals(dt_s: float) -> int:
-    """Fewest decimals that write the step ``dt_s`` exactly (0.001 -> 3, 0.0025 -> 4)."""
-    for d in range(13):
-        if abs(round(dt_s, d) - dt_s) <= 1e-12 * max(1.0, dt_s):
-            return d
-    return 12
-
-
-def summarize(result: RunResult, revision: str | bool | None = False) -> dict[str, Any]:
-    """The run's summary (summary.json): status, error metrics, effort, provenance.
-
-    ``revision`` is the git revision when the caller has it (False: look it up).
-    """
-    import concic
-
-    t = result.time_s
-    e = result.offset_m
-    th = result.heading_error_rad
-    e0 = float(e[0]) if len(e) else 0.0
-    steer_effort, wheel_effort = None, None
-    if result._wheel_commanded():
-        wheel_effort = wheel_speed_effort(
-            result.control_time_s, result.wheel_speed_cmd_radps, float(t[-1]) if len(t) else 0.0
-        )
-    else:  # a differential drive has no steering angle: its effort is not 0 but n/a
-        steer_sq = np.zeros_like(t)
-        for name in ("front_steer_rad", "rear_steer_rad"):
-            if name in result.signal_names:
-                steer_sq = steer_sq + result.signal(name) ** 2
-        steer_effort = float(np.trapezoid(steer_sq, t)) if len(t) > 1 else 0.0
-    overshoot = None
-    if abs(e0) > 1e-9:
-        overshoot = float(max(0.0, np.max(-np.sign(e0) * e)))
-    completion = result.travelled_m / result.path_length_m if result.path_length_m > 0 else 0.0
-    if not result.path_closed:
-        completion = min(1.0, max(0.0, completion))
-    sim_time = float(t[-1]) if len(t) else 0.0
-    # the run's times are whole physics steps; rounding to the step's decimals drops the
-    # float noise of k * dt (22.990000000000002) from the summary, not from the arrays
-    decimals = time_decimals(result.scenario.simulation.physics_dt_s)
-    settling = settling_time_s(t, e)
-    summary = {
-        "scenario": result.scenario.name,
-        "status": result.status,
-        "reason": result.reason,
-        "end_time_s": round(sim_time, decimals),
-        "plant": result.scenario.plant,
-        "controller": result.scenario.controller.name,
-        "vehicle": result.scenario.vehicle.name,
-        "rms_offset_m": float(np.sqrt(np.mean(e**2))),
-        "max_abs_offset_m": float(np.max(np.abs(e))),
-        "rms_heading_error_rad": float(np.sqrt(np.mean(th**2))),
-        "max_abs_heading_error_rad": float(np.max(np.abs(th))),
-        "settling_time_2cm_s": None if settling is None else round(settling, decimals),
-        "overshoot_m": overshoot,
-        "integral_steer_sq_rad2s": steer_effort,
-        "integral_wheel_speed_diff_sq_rad2ps": wheel_effort,
-        "max_abs_lateral_accel_mps2": float(np.max(np.abs(result.signal("lateral_accel_mps2")))),
-        "path_completion": float(completion),
-        "wall_time_s": result.wall_time_s,
-        "real_time_factor": sim_time / result.wall_time_s if result.wall_time_s > 0 else None,
-        "seed": result.scenario.seed,
-        "concic_version": concic.__version__,
-        "git_revision": git_revision() if revision is False else revision,
-    }
-    return summary
-
-
-def git_revision() -> str | None:
-    """The checkout's commit (with ``-dirty`` when modified), or None outside a checkout."""
-    import subprocess
-
-    here = Path(__file__).resolve().parent
-    try:
-        rev = subprocess.run(
-            ["git", "-C", str(here), "rev-parse", "HEAD"],
-            capture_output=True,
-            text=True,
-            timeout=5,
-            check=True,
-        ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "-C", str(here), "status", "--porcelain", "--untracked-files=no"],
-            capture_output=True,
-            text=True,
-            timeout=5,
-            check=True,
-        ).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return f"{rev}-dirty" if dirty else rev
 
 
 # --- output folder -----------------------------------------------------------------------------

@@ -28,7 +28,7 @@ def test_curvature_speed_ramps_from_the_initial_speed() -> None:
     it; the same loop on the old corner ramp is shown to break the bounds the test asserts."""
     from scipy import signal
 
-    from concic.runner import SPEED_REF_MAX_JERK_MPS3
+    from concic.scenario_inputs import SPEED_REF_MAX_JERK_MPS3
     from controllers.speed import RateLimiter
 
     scenario = load_scenario(

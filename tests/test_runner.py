@@ -12,8 +12,9 @@ import pytest
 from _standin import KinematicStandIn
 from scipy.linalg import expm
 
+from concic.metrics import settling_time_s
 from concic.recording import read_series
-from concic.runner import run_scenario, settling_time_s
+from concic.runner import run_scenario
 from concic.scenario import scenario_from_mapping
 from concic.vehicles import PRESETS
 

@@ -16,8 +16,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from concic.runner import SETTLE_BAND_M, SPEED_REF_MAX_JERK_MPS3, run_scenario
+from concic.metrics import SETTLE_BAND_M
+from concic.runner import run_scenario
 from concic.scenario import load_scenario
+from concic.scenario_inputs import SPEED_REF_MAX_JERK_MPS3
 
 SCEN = Path(__file__).resolve().parents[1] / "scenarios"
 
