@@ -34,6 +34,7 @@ import numpy as np
 
 from concic.errors import InputError
 from concic.paths.base import Path
+from concic.scenario_inputs import SPEED_REF_MAX_JERK_MPS3
 from concic.types import Command, Observation, SteerCommand
 from concic.vehicles import Vehicle
 from controllers.base import Params, param
@@ -49,12 +50,15 @@ def curvature_speed_limit(
     min_speed_mps: float = 0.0,
     max_decel_mps2: float | None = None,
     reaction_m: float = 0.0,
+    max_jerk_mps3: float | None = None,
 ) -> float:
     """The speed the lateral-acceleration bound allows at s, looking preview_m ahead.
 
     Curvature is linear between the path's nodes, so the largest |kappa| of
     the window sits on a node or an end of the window: those are the points
     looked at (the braking-aware minimum is then exact to a node spacing).
+    With ``max_jerk_mps3`` as well, braking is planned as the jerk-limited
+    S-curve ``RateLimiter`` follows (see ``s_curve_braking_distance_m``).
     """
     d = preview_window_points(path, s_m, preview_m)
     kappa = np.abs(np.array([path.curvature(s_m + float(x)) for x in d]))
@@ -63,8 +67,54 @@ def curvature_speed_limit(
         return max(min_speed_mps, max_speed_mps)
     v_sq = max_lateral_accel_mps2 / kappa[curved]
     if max_decel_mps2 is not None:
-        v_sq = v_sq + 2.0 * max_decel_mps2 * np.maximum(d[curved] - reaction_m, 0.0)
+        room = np.maximum(d[curved] - reaction_m, 0.0)
+        if max_jerk_mps3 is None:
+            v_sq = v_sq + 2.0 * max_decel_mps2 * room
+        else:
+            v_sq = (
+                s_curve_braking_speed_mps(
+                    np.sqrt(v_sq), room, max_decel_mps2, max_jerk_mps3, max_speed_mps
+                )
+                ** 2
+            )
     return max(min_speed_mps, min(max_speed_mps, math.sqrt(float(np.min(v_sq)))))
+
+
+def s_curve_braking_distance_m(
+    v_mps: np.ndarray, v_end_mps: np.ndarray, max_decel_mps2: float, max_jerk_mps3: float
+) -> np.ndarray:
+    """Distance to slow from v to v_end from zero deceleration back to zero, jerk <= j,
+    deceleration <= a: over dv = v - v_end it takes T = 2 sqrt(dv / j) (a triangle, when
+    dv <= a^2 / j) or dv / a + a / j (a trapezoid). Both deceleration profiles are symmetric
+    in time, so the speed is point-symmetric about the midpoint and the mean speed is
+    (v + v_end) / 2: the distance is (v + v_end) T / 2."""
+    dv = np.maximum(v_mps - v_end_mps, 0.0)
+    a, j = max_decel_mps2, max_jerk_mps3
+    duration = np.where(dv <= a * a / j, 2.0 * np.sqrt(dv / j), dv / a + a / j)
+    return 0.5 * (v_mps + v_end_mps) * duration
+
+
+def s_curve_braking_speed_mps(
+    v_end_mps: np.ndarray,
+    room_m: np.ndarray,
+    max_decel_mps2: float,
+    max_jerk_mps3: float,
+    max_speed_mps: float,
+) -> np.ndarray:
+    """The highest speed (capped at max_speed_mps) whose S-curve braking distance to v_end is
+    within room_m: the distance grows with the speed, so bisection (60 halvings: to 1e-18 of
+    the bracket)."""
+    lo = np.asarray(v_end_mps, dtype=float)
+    hi = np.maximum(lo, max_speed_mps)
+    fits = s_curve_braking_distance_m(hi, lo, max_decel_mps2, max_jerk_mps3) <= room_m
+    low = lo.copy()
+    high = hi.copy()
+    for _ in range(60):
+        mid = 0.5 * (low + high)
+        ok = s_curve_braking_distance_m(mid, lo, max_decel_mps2, max_jerk_mps3) <= room_m
+        low = np.where(ok, mid, low)
+        high = np.where(ok, high, mid)
+    return np.where(fits, hi, low)
 
 
 def preview_window_points(path: Path, s_m: float, preview_m: float) -> np.ndarray:
@@ -174,7 +224,19 @@ class SpeedRegulatedParams(Params):
     )
     max_accel_mps2: float = param(1.0, "acceleration bound (m/s^2)", low=0.0, low_inclusive=False)
     max_decel_mps2: float = param(2.0, "deceleration bound (m/s^2)", low=0.0, low_inclusive=False)
-    preview_m: float = param(2.0, "how far ahead curvature is looked at (m)", low=0.0)
+    max_jerk_mps3: float = param(
+        SPEED_REF_MAX_JERK_MPS3,
+        "bound on the speed command's rate of acceleration change (m/s^3): an S-curve, the "
+        "runner's speed reference setting (see concic.scenario_inputs.SpeedReference for why)",
+        low=0.0,
+        low_inclusive=False,
+    )
+    preview_m: float = param(
+        2.0,
+        "how far ahead curvature is looked at (m); braking-aware, at least the jerk-limited "
+        "braking distance from the top speed to min_speed_mps plus the reaction distance",
+        low=0.0,
+    )
     speed_lag_s: float = param(
         0.5,
         "how long the plant's speed loop trails a speed ramp (s); braking is planned to start "
@@ -203,7 +265,10 @@ class SpeedRegulatedController:
 
     The inner controller sees the regulated speed as its speed reference (so
     speed-scheduled gains follow it), and a ``SteerCommand``'s speed is set to
-    it. The rate limiter starts from the measured forward speed.
+    it. The rate limiter starts from the measured forward speed at zero
+    acceleration and is jerk-limited like the runner's ``SpeedReference``
+    (``max_jerk_mps3``, by default its ``SPEED_REF_MAX_JERK_MPS3``): a ramp's
+    corners would otherwise make the plants' speed loop overshoot the target.
     """
 
     Params = SpeedRegulatedParams
@@ -221,7 +286,7 @@ class SpeedRegulatedController:
             field_name = err.field.removeprefix("params.")
             field_name = "steering" if field_name == "name" else f"steering_params.{field_name}"
             raise InputError(err.source, f"params.{field_name}", err.message) from None
-        self._limiter = RateLimiter(p.max_accel_mps2, p.max_decel_mps2)
+        self._limiter = RateLimiter(p.max_accel_mps2, p.max_decel_mps2, p.max_jerk_mps3)
         self._last_time_s: float | None = None
 
     @property
@@ -237,15 +302,26 @@ class SpeedRegulatedController:
     def target_speed_mps(self, observation: Observation) -> float:
         p = self.params
         v_max = observation.speed_ref_mps if p.max_speed_mps is None else p.max_speed_mps
+        v_min = min(p.min_speed_mps, v_max)
+        reaction_m = abs(observation.state.forward_speed_mps) * p.speed_lag_s
+        preview_m = p.preview_m
+        if p.braking_aware:
+            # a curve beyond the preview cannot be braked for: look at least as far as the
+            # S-curve from v_max down to v_min takes (6.1 m for 1.5 -> 0.2 m/s at 0.1 m/s^3)
+            stop_m = s_curve_braking_distance_m(
+                np.array(v_max), np.array(v_min), p.max_decel_mps2, p.max_jerk_mps3
+            )
+            preview_m = max(preview_m, float(stop_m) + reaction_m)
         return curvature_speed_limit(
             self.path,
             observation.errors.s_m,
-            preview_m=p.preview_m,
+            preview_m=preview_m,
             max_speed_mps=v_max,
             max_lateral_accel_mps2=p.max_lateral_accel_mps2,
-            min_speed_mps=min(p.min_speed_mps, v_max),
+            min_speed_mps=v_min,
             max_decel_mps2=p.max_decel_mps2 if p.braking_aware else None,
-            reaction_m=abs(observation.state.forward_speed_mps) * p.speed_lag_s,
+            reaction_m=reaction_m,
+            max_jerk_mps3=p.max_jerk_mps3,
         )
 
     def __call__(self, observation: Observation) -> Command:

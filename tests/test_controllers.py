@@ -24,12 +24,14 @@ from scipy.integrate import solve_ivp
 
 from concic.closed_loop import simulate
 from concic.dynamics.kinematic import body_velocities
+from concic.errors import InputError
 from concic.paths import make_path
 from concic.plants import make_plant
+from concic.scenario_inputs import SPEED_REF_MAX_JERK_MPS3
 from concic.types import Observation, SteerCommand, VehicleState, WheelSpeedCommand
 from concic.vehicles import PRESETS
 from controllers import resolve_controller
-from controllers.speed import curvature_speed_limit
+from controllers.speed import curvature_speed_limit, s_curve_braking_distance_m
 
 V3 = PRESETS["concic3"]
 DD = PRESETS["diffdrive"]
@@ -460,18 +462,51 @@ def test_speed_regulation_respects_lateral_and_longitudinal_bounds():
     # and its rate stays within the acceleration bounds
     rate = np.diff(v_cmd) / CONTROL_DT
     assert np.max(rate) <= A_ACC + 1e-9 and np.min(rate) >= -A_DEC - 1e-9
+    # and, by default, the runner's speed reference jerk bound: an S-curve, no ramp corners
+    jerk = np.diff(rate) / CONTROL_DT
+    assert np.max(np.abs(jerk)) <= SPEED_REF_MAX_JERK_MPS3 + 1e-9
+    assert np.max(np.abs(jerk)) > 0.99 * SPEED_REF_MAX_JERK_MPS3  # the bound is what shapes it
     # the vehicle's own speed too: braking is planned V * speed_lag_s early for the speed loop
     v = trace.state("forward_speed_mps")
     assert np.max(v**2 * kappa) <= 1.005 * A_LAT
     # the bound is active (not met by crawling): on the arc the speed reaches sqrt(a R)
     on_arc = kappa > 1 / 1.5 - 1e-9
     assert np.max(v_cmd[on_arc]) == pytest.approx(math.sqrt(A_LAT * 1.5), rel=1e-3)
-    assert np.max(v_cmd) == pytest.approx(V_MAX)  # and straights run at the max speed
+    # straights run at the max speed: the command lands on it and holds it, passing it by
+    # less than the jerk-limited approach's resolution j dt^2 (a rate step j dt for a step dt)
+    assert v_cmd[-1] == pytest.approx(V_MAX)
+    assert V_MAX <= np.max(v_cmd) <= V_MAX + SPEED_REF_MAX_JERK_MPS3 * CONTROL_DT**2
     # Stanley holds the front axle on the path; on the arc the CG then runs inside by
     # R - sqrt(R^2 - L^2 + b^2) = 0.164 m (no-slip geometry)
     a, b = V3.cg_to_front_m, V3.cg_to_rear_m
     inside = 1.5 - math.sqrt(1.5**2 - (a + b) ** 2 + b**2)
     assert np.max(np.abs(trace.offset_m)) < inside + 0.01
+
+
+def test_speed_regulated_defaults_to_the_runner_jerk_bound():
+    ctrl = resolve_controller("speed_regulated", {})
+    assert ctrl.params.max_jerk_mps3 == SPEED_REF_MAX_JERK_MPS3
+    with pytest.raises(InputError, match="max_jerk_mps3"):
+        resolve_controller("speed_regulated", {"max_jerk_mps3": 0.0})
+
+
+@pytest.mark.parametrize("dv", [0.3, 1.8])  # a triangle (dv < a^2 / j = 1) and a trapezoid
+def test_s_curve_braking_distance_equals_the_integrated_profile(dv):
+    """The jerk-limited deceleration profile integrated on a 20000-cell grid: a rises at j to
+    a_peak = min(a, sqrt(j dv)), holds, falls at j; v = v0 - integral a, s = integral v."""
+    v0, a, j = 2.0, 1.0, 1.0
+    peak = min(a, math.sqrt(j * dv))
+    t_ramp = peak / j
+    t_hold = (dv - peak * t_ramp) / peak
+    n = 20000
+    dt = (2 * t_ramp + t_hold) / n
+    t = (np.arange(n) + 0.5) * dt
+    decel = np.minimum.reduce([j * t, np.full_like(t, peak), j * (2 * t_ramp + t_hold - t)])
+    v = v0 - np.cumsum(decel) * dt
+    assert v[-1] == pytest.approx(v0 - dv, abs=1e-6)
+    distance = float(np.sum(v + 0.5 * decel * dt) * dt)
+    expected = s_curve_braking_distance_m(np.array(v0), np.array(v0 - dv), a, j)
+    assert float(expected) == pytest.approx(distance, rel=1e-6)
 
 
 def test_speed_regulator_composes_with_differential_drive():
