@@ -7,6 +7,7 @@ The refusals are checked through ``load_scenario`` here and through the CLI
 from __future__ import annotations
 
 import copy
+import inspect
 import math
 import tomllib
 from pathlib import Path
@@ -15,11 +16,16 @@ import numpy as np
 import pytest
 
 from concic.errors import InputError
+from concic.plants.analytic import AnalyticPlant
 from concic.runner import run_scenario
 from concic.scenario import apply_overrides, dumps_toml, load_scenario, scenario_from_mapping
 from concic.vehicles import PRESETS, Layout
 
 ROOT = Path(__file__).resolve().parents[1]
+# the analytic plants' speed loop (both poles at -w), the default the runner uses
+SPEED_LOOP_BANDWIDTH_RADPS = (
+    inspect.signature(AnalyticPlant.__init__).parameters["speed_loop_bandwidth_radps"].default
+)
 SHIPPED = sorted((ROOT / "scenarios").rglob("*.toml"))
 
 BASE = {
@@ -251,9 +257,50 @@ def test_shipped_scenario_validates_and_runs_briefly(path: Path) -> None:
     assert result.offset_m[0] == pytest.approx(short.initial.offset_m, abs=1e-9)
     assert result.heading_error_rad[0] == pytest.approx(short.initial.heading_error_rad, abs=1e-9)
     assert np.all(np.isfinite(result.signals))
-    # and it moves forward at about the asked speed (the speed loop settles within 0.3 s)
-    v0 = short.initial.speed_mps or result.speed_ref_mps[0]
-    assert result.travelled_m == pytest.approx(0.3 * v0, rel=0.25)
+    # it moves forward as the asked speed says: see _expected_distance_check
+    _expected_distance_check(short, result)
+
+
+def _expected_distance_check(scenario, result) -> None:
+    """Distance along the path, from the speed reference and the start transient.
+
+    * Frenet kinematics of the CG: s' = (V_u cos e_theta - V_w sin e_theta) / (1 - kappa e_d);
+      its integral over the logged state is the arc length the run reports (a 1 ms
+      trapezoid: to 1e-5; measured 1e-6).
+    * The forward speed: with the speed loop's feed-forward cancelling rolling resistance,
+      V_u' = k_p E + k_i int E + d with E = V_ref - V_u and the remaining acceleration
+      d = V_w Omega - sum F_y sin(delta) / M (equations.md's longitudinal equation). Both
+      loop poles at -w (k_p = 2 w, k_i = w^2) give E(s) = -D(s) s / (s + w)^2, so
+      int_0^T E dt = -int_0^T d(t) (T - t) e^(-w (T - t)) dt: the start transient, the
+      speed the steering's tyre forces take while the loop catches up (up to 5 % of the
+      distance at g = 1.5, 0.015 m). Allowed: 5 % of it (load transfer and roll change the
+      rolling resistance the feed-forward cancels; measured under 1.7 %) + 2e-5 m. The
+      kinematic differential drive has no tyre forces and holds the speed exactly.
+    """
+    t = result.time_s
+    sig = result.signal
+    v_u, v_w, th, ed = (
+        sig("forward_speed_mps"),
+        sig("lateral_speed_mps"),
+        result.heading_error_rad,
+        result.offset_m,
+    )
+    s_dot = (v_u * np.cos(th) - v_w * np.sin(th)) / (1.0 - result.curvature_per_m * ed)
+    assert result.travelled_m == pytest.approx(float(np.trapezoid(s_dot, t)), rel=1e-5)
+    # the reference is held over each control step
+    asked_m = float(np.sum(result.speed_ref_mps) * scenario.simulation.control_dt_s)
+    if "lateral_force_n/front" in result.signal_names:
+        mass = scenario.vehicle.mass_kg
+        drag = sig("lateral_force_n/front") * np.sin(sig("front_steer_rad"))
+        drag = drag + sig("lateral_force_n/rear") * np.sin(sig("rear_steer_rad"))
+        d = v_w * sig("yaw_rate_radps") - drag / mass
+        w = SPEED_LOOP_BANDWIDTH_RADPS
+        lag = t[-1] - t
+        transient_m = float(np.trapezoid(d * lag * np.exp(-w * lag), t))
+    else:
+        transient_m = 0.0
+    driven_m = float(np.trapezoid(v_u, t))
+    assert driven_m == pytest.approx(asked_m + transient_m, abs=0.05 * abs(transient_m) + 2e-5)
 
 
 def _sign_changes(e: np.ndarray, floor_m: float = 1e-3) -> int:
