@@ -202,7 +202,8 @@ def test_fig_7_7_case_converges_within_justified_time(kind, name):
     the control step's hold (a mean delay of 0.01 s, 10 % of the lag) and Stanley's first
     commands at the steer limit. Measured: within 3.5 % for every case. Scaling a law's
     steer by 0.8 or 1.2 moves the time by 12-56 % (proportional, nonlinear, pure pursuit);
-    Stanley's is set by the heading pole near -V / L and moves by under 3 %."""
+    Stanley's scaled as a whole moves by under 3 % (its slow pole is near -V / L), but a
+    20 % error in k or in k_heading alone fails it (checked by editing stanley.py locally)."""
     t_lin = linear_last_time_s(name, kind)
     assert 1.0 < t_lin < 14.0  # the run below covers it, and it is not trivially short
     trace = run(kind, name, tuple(STEERING[name].items()))
