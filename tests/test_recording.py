@@ -13,7 +13,7 @@ import pyarrow as pa
 import pytest
 from rerun.chunk import RrdReader
 
-from concic.recording import RunRecorder, read_series, read_static_text
+from concic.recording import SERIES_ROOT, RunRecorder, read_series, read_static_text
 from concic.runner import FLUSH_EVERY_S, run_scenario
 from concic.scenario import scenario_from_mapping
 from concic.vehicles import PRESETS
@@ -220,3 +220,47 @@ def test_arrays_changed_after_sending_do_not_change_the_recording(tmp_path: Path
     np.testing.assert_array_equal(read["a/x"][1], expected)
     np.testing.assert_array_equal(read["a/y"][1], 2.0 * expected)
     np.testing.assert_allclose(read["a/x"][0], np.arange(2000) * 0.001, rtol=0, atol=1e-9)
+
+
+def _blueprint_views(rrd: Path) -> list[tuple[str, str, str]]:
+    """(kind, name, origin) of every view in the recording's default blueprint."""
+    reader = RrdReader(str(rrd))
+    views = []
+    for chunk in reader.stream(store=reader.blueprints()[0]):
+        names = chunk.to_record_batch().schema.names
+        if "ViewBlueprint:space_origin" not in names:
+            continue
+        batch = chunk.to_record_batch()
+        views.append(
+            tuple(
+                batch.column(f"ViewBlueprint:{c}").to_pylist()[0][0]
+                for c in ("class_identifier", "display_name", "space_origin")
+            )
+        )
+    return views
+
+
+def test_every_blueprint_view_opens_on_data_the_recording_holds(run) -> None:
+    """A view whose origin names no logged entity opens empty: the layout must match the data.
+
+    The issue asks for a layout that opens on the 3D view, the errors, the steering and the
+    tyres; each time-series view must sit over at least one recorded scalar series, the 3D
+    view over the vehicle's transforms, the text view over the resolved scenario.
+    """
+    rrd = run.run_dir / "run.rrd"
+    views = _blueprint_views(rrd)
+    # read_series names channels relative to the series root, "<group>/<entity>/<channel>"
+    series_entities = {f"/{SERIES_ROOT}/{name.rsplit('/', 1)[0]}" for name in read_series(rrd)}
+    entities = {chunk.entity_path for chunk in RrdReader(str(rrd)).stream()}
+    kinds = {kind for kind, _, _ in views}
+    assert {"3D", "TimeSeries", "TextDocument"} <= kinds
+    names = " ".join(name for _, name, _ in views)
+    for wanted in ("errors", "steering", "load", "slip", "lateral force"):
+        assert wanted in names, f"no view for {wanted}"
+    for kind, name, origin in views:
+        under = [e for e in entities if e == origin or e.startswith(origin + "/")]
+        assert under, f"view {name!r} opens on {origin}, which the recording does not hold"
+        if kind == "TimeSeries":
+            assert any(e == origin or e.startswith(origin + "/") for e in series_entities), (
+                f"time-series view {name!r} at {origin} holds no scalar series"
+            )
