@@ -48,7 +48,7 @@ _RECORDER_CALLS = ("__init__", "log_text", "log_path", "send_series", "send_fram
 @contextlib.contextmanager
 def _recorder_cpu(total: list[float]):
     """Add the main thread's CPU time spent inside RunRecorder calls to ``total[0]``."""
-    from concic.recording import RunRecorder
+    from concic.io.recording import RunRecorder
 
     saved = {name: RunRecorder.__dict__[name] for name in _RECORDER_CALLS}
 
@@ -73,7 +73,7 @@ def _recorder_cpu(total: list[float]):
 
 
 def _one(scenario, record: bool) -> dict:
-    from concic.runner import run_scenario
+    from concic.run.runner import run_scenario
 
     in_recorder = [0.0]
     with tempfile.TemporaryDirectory() as out, _recorder_cpu(in_recorder):
@@ -93,8 +93,8 @@ def _one(scenario, record: bool) -> dict:
 
 
 def main(pairs: int = PAIRS) -> dict:
-    from concic.commands.demo import best_plant
-    from concic.scenario import load_scenario
+    from concic.cli.commands.demo import best_plant
+    from concic.run.scenario import load_scenario
 
     plant = best_plant("mujoco")
     scenario = load_scenario(SCENARIO, plant=plant)

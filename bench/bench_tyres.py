@@ -26,8 +26,8 @@ from collections.abc import Callable
 import mujoco
 import numpy as np
 
-from concic.sim.plant import MujocoPlant
-from concic.types import Pose2D, SteerCommand
+from concic.core.types import Pose2D, SteerCommand
+from concic.plants.mujoco.plant import MujocoPlant
 from concic.vehicles import PRESETS
 
 N_STEPS = 10_000

@@ -10,5 +10,3 @@ try:
     __version__ = version("concic")
 except PackageNotFoundError:  # running from a source tree that is not installed
     __version__ = "0.0.0+unknown"
-
-GRAVITY_MPS2 = 9.81

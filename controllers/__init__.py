@@ -7,10 +7,10 @@ when their controller is asked for, so a broken or missing module never
 stops the others from loading.
 
 A controller class takes one optional argument, its parameters, and exposes
-the parameter dataclass as ``Class.Params`` (a ``controllers.base.Params``
+the parameter dataclass as ``Class.Params`` (a ``concic.controllers.base.Params``
 subclass, or any dataclass). A class without ``Params`` is built with no
 arguments and accepts no parameters. Every refusal is a one-line
-``concic.errors.InputError`` naming the controller and the field.
+``concic.core.errors.InputError`` naming the controller and the field.
 """
 
 from __future__ import annotations
@@ -20,20 +20,20 @@ import importlib
 from collections.abc import Mapping
 from typing import Any
 
-from concic.errors import InputError
+from concic.core.errors import InputError
 
 REGISTRY: dict[str, str] = {
-    "proportional": "controllers.proportional:ProportionalController",
-    "nonlinear": "controllers.nonlinear:NonlinearController",
-    "pure_pursuit": "controllers.pure_pursuit:PurePursuitController",
-    "stanley": "controllers.stanley:StanleyController",
-    "diffdrive": "controllers.diffdrive:DiffDriveController",
-    "speed_regulated": "controllers.speed:SpeedRegulatedController",
-    "lqr_slow": "controllers.lqr_slow:SlowLqrController",
-    "lqr": "controllers.lqr:LqrController",
-    "lqr_lag": "controllers.lqr:LagAwareLqrController",
-    "lqr_double": "controllers.lqr_double:DoubleSteerLqrController",
-    "preview": "controllers.preview:PreviewController",
+    "proportional": "concic.controllers.proportional:ProportionalController",
+    "nonlinear": "concic.controllers.nonlinear:NonlinearController",
+    "pure_pursuit": "concic.controllers.pure_pursuit:PurePursuitController",
+    "stanley": "concic.controllers.stanley:StanleyController",
+    "diffdrive": "concic.controllers.diffdrive:DiffDriveController",
+    "speed_regulated": "concic.controllers.speed:SpeedRegulatedController",
+    "lqr_slow": "concic.controllers.lqr_slow:SlowLqrController",
+    "lqr": "concic.controllers.lqr:LqrController",
+    "lqr_lag": "concic.controllers.lqr:LagAwareLqrController",
+    "lqr_double": "concic.controllers.lqr_double:DoubleSteerLqrController",
+    "preview": "concic.controllers.preview:PreviewController",
 }
 """Registry name -> ``module:Class``."""
 

@@ -2,7 +2,7 @@
 
 A controller is any object with ``reset(vehicle, path)`` (called once before a
 run; the controller may precompute gains there) and ``__call__(observation)
--> Command``. Controllers see only ``concic.types`` objects, never a plant,
+-> Command``. Controllers see only ``concic.core.types`` objects, never a plant,
 and never subclass a vehicle or plant. Parameters are frozen dataclasses whose
 fields are declared with ``param`` (default, meaning and allowed range), so
 the registry can build them from a scenario's table and refuse bad values.
@@ -15,9 +15,9 @@ from collections.abc import Mapping
 from dataclasses import MISSING, dataclass, field, fields
 from typing import Any, Protocol, runtime_checkable
 
-from concic.errors import InputError
+from concic.core.errors import InputError
+from concic.core.types import Command, Observation, SteerCommand
 from concic.paths.base import Path
-from concic.types import Command, Observation, SteerCommand
 from concic.vehicles import Layout, Vehicle
 
 MIN_SPEED_MPS = 0.05

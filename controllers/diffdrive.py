@@ -28,10 +28,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from concic.controllers.base import Params, param, require_layout
+
+from concic.core.types import Observation, WheelSpeedCommand
 from concic.paths.base import Path
-from concic.types import Observation, WheelSpeedCommand
 from concic.vehicles import Layout, Vehicle
-from controllers.base import Params, param, require_layout
 
 CURVATURE_GUARD = 0.1
 """Smallest 1 - kappa e_d used in the feedforward: the offset's own curvature centre

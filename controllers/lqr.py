@@ -40,12 +40,7 @@ from typing import Any
 
 import control
 import numpy as np
-
-from concic.dynamics.tracking import TrackingModel, steady_state, tracking_model
-from concic.paths.base import Path
-from concic.types import Observation, SteerCommand
-from concic.vehicles import Vehicle
-from controllers.base import (
+from concic.controllers.base import (
     STEERED_LAYOUTS,
     Params,
     clip_steer,
@@ -53,6 +48,11 @@ from controllers.base import (
     param,
     require_layout,
 )
+
+from concic.core.types import Observation, SteerCommand
+from concic.dynamics.tracking import TrackingModel, steady_state, tracking_model
+from concic.paths.base import Path
+from concic.vehicles import Vehicle
 
 
 def lqr_gain(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.ndarray:

@@ -31,17 +31,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-from concic.dynamics.tracking import (
-    kinematic_slow_subsystem,
-    slow_fast_split,
-    steady_state,
-    tracking_model,
-)
-from concic.paths.base import Path
-from concic.types import Observation, SteerCommand
-from concic.vehicles import Vehicle
-from controllers.base import (
+from concic.controllers.base import (
     STEERED_LAYOUTS,
     Params,
     guarded_speed,
@@ -49,7 +39,7 @@ from controllers.base import (
     require_layout,
     steer_command,
 )
-from controllers.lqr import (
+from concic.controllers.lqr import (
     GainPoint,
     lqr_gain,
     schedule_min_speed_param,
@@ -58,6 +48,16 @@ from controllers.lqr import (
     tracking_state,
     trim_curvatures,
 )
+
+from concic.core.types import Observation, SteerCommand
+from concic.dynamics.tracking import (
+    kinematic_slow_subsystem,
+    slow_fast_split,
+    steady_state,
+    tracking_model,
+)
+from concic.paths.base import Path
+from concic.vehicles import Vehicle
 
 
 def slow_lqr_gain(a_slow: np.ndarray, b_slow: np.ndarray, q_1: float, q_2: float, r: float):

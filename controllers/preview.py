@@ -27,11 +27,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-
-from concic.paths.base import Path
-from concic.types import Observation, Pose2D, SteerCommand, VehicleState
-from concic.vehicles import Vehicle
-from controllers.base import (
+from concic.controllers.base import (
     STEERED_LAYOUTS,
     Params,
     guarded_speed,
@@ -39,13 +35,17 @@ from controllers.base import (
     require_layout,
     steer_command,
 )
-from controllers.lqr import (
+from concic.controllers.lqr import (
     schedule_min_speed_param,
     schedule_points_param,
     speed_schedule,
     trim_curvatures,
 )
-from controllers.lqr_slow import SlowLqrController, SlowLqrParams
+from concic.controllers.lqr_slow import SlowLqrController, SlowLqrParams
+
+from concic.core.types import Observation, Pose2D, SteerCommand, VehicleState
+from concic.paths.base import Path
+from concic.vehicles import Vehicle
 
 SMALL_TURN_RAD = 1e-6
 """Below this |Omega T| the arc prediction uses its series (no division by Omega)."""

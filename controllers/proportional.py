@@ -11,10 +11,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from concic.controllers.base import STEERED_LAYOUTS, Params, param, require_layout, steer_command
+
+from concic.core.types import Observation, SteerCommand
 from concic.paths.base import Path
-from concic.types import Observation, SteerCommand
 from concic.vehicles import Vehicle
-from controllers.base import STEERED_LAYOUTS, Params, param, require_layout, steer_command
 
 
 @dataclass(frozen=True)

@@ -31,13 +31,13 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
+from concic.controllers.base import Params, param
 
-from concic.errors import InputError
+from concic.core.errors import InputError
+from concic.core.types import Command, Observation, SteerCommand
 from concic.paths.base import Path
-from concic.scenario_inputs import SPEED_REF_MAX_JERK_MPS3
-from concic.types import Command, Observation, SteerCommand
+from concic.run.inputs import SPEED_REF_MAX_JERK_MPS3
 from concic.vehicles import Vehicle
-from controllers.base import Params, param
 
 
 def curvature_speed_limit(
@@ -227,7 +227,7 @@ class SpeedRegulatedParams(Params):
     max_jerk_mps3: float = param(
         SPEED_REF_MAX_JERK_MPS3,
         "bound on the speed command's rate of acceleration change (m/s^3): an S-curve, the "
-        "runner's speed reference setting (see concic.scenario_inputs.SpeedReference for why)",
+        "runner's speed reference setting (see concic.run.inputs.SpeedReference for why)",
         low=0.0,
         low_inclusive=False,
     )
@@ -275,7 +275,7 @@ class SpeedRegulatedController:
     name = "speed_regulated"
 
     def __init__(self, params: SpeedRegulatedParams | None = None) -> None:
-        from controllers import resolve_controller
+        from concic.controllers import resolve_controller
 
         self.params = p = params or SpeedRegulatedParams()
         if p.steering == self.name:

@@ -20,10 +20,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from concic.controllers.base import STEERED_LAYOUTS, Params, param, require_layout, steer_command
+
+from concic.core.types import Observation, Pose2D, SteerCommand
 from concic.paths.base import Path, wrap_angle
-from concic.types import Observation, Pose2D, SteerCommand
 from concic.vehicles import Vehicle
-from controllers.base import STEERED_LAYOUTS, Params, param, require_layout, steer_command
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 
-from concic.types import Pose2D, SteerCommand, VehicleState, WheelSpeedCommand, state_to_row
+from concic.core.types import Pose2D, SteerCommand, VehicleState, WheelSpeedCommand, state_to_row
 
 
 class KinematicStandIn:
@@ -69,7 +69,7 @@ class KinematicStandIn:
             self.psi += self._dt * om
             self.t += self._dt
             if out is not None:
-                # the runner's per-physics-step buffer (concic.types.signal_names layout)
+                # the runner's per-physics-step buffer (concic.core.types.signal_names layout)
                 out[k] = state_to_row(self._state(vw, om, vu))
         return self._state(vw, om, vu)
 

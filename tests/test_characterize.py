@@ -9,9 +9,9 @@ import control
 import numpy as np
 import pytest
 
-from concic import GRAVITY_MPS2
-from concic.characterize import characterize, path_loop_bandwidth_radps
+from concic.analysis.characterize import characterize, path_loop_bandwidth_radps
 from concic.cli import main
+from concic.core.units import GRAVITY_MPS2
 from concic.vehicles import PRESETS
 
 KEYS = {

@@ -12,8 +12,8 @@ import pytest
 from test_scenario import BASE, REFUSALS, edited, write
 
 from concic.cli import main
-from concic.commands import demo as demo_cmd
-from concic.recording import read_series
+from concic.cli.commands import demo as demo_cmd
+from concic.io.recording import read_series
 
 SUMMARY_KEYS = (
     "status",
@@ -168,7 +168,7 @@ def test_batch_overlays_diffdrive_wheel_speeds(tmp_path: Path, capsys) -> None:
     path, omega_L,R = V (1 -+ d / R) / r (the wheels' rolling speeds at the half track d)."""
     import matplotlib.pyplot as plt
 
-    from concic.commands.batch import wheel_speed_figure
+    from concic.cli.commands.batch import wheel_speed_figure
     from concic.vehicles import resolve_vehicle
 
     radius = 2.0
@@ -294,7 +294,7 @@ def test_demo_runs_the_headline_scenario_and_says_how_to_replay(
 
 
 def test_demo_falls_back_to_the_best_analytical_plant(monkeypatch) -> None:
-    monkeypatch.setattr("concic.runner.plant_available", lambda kind: kind != "mujoco")
+    monkeypatch.setattr("concic.run.runner.plant_available", lambda kind: kind != "mujoco")
     assert demo_cmd.best_plant("mujoco") == "nonlinear3"
 
 

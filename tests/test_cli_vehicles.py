@@ -12,7 +12,8 @@ import sys
 
 import pytest
 
-from concic import GRAVITY_MPS2, cli
+from concic import cli
+from concic.core.units import GRAVITY_MPS2
 from concic.vehicles import PRESETS
 
 

@@ -7,11 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from concic.closed_loop import Hooks, simulate, steps_per_control
-from concic.errors import InputError, SimulationError
-from concic.paths import make_path
-from concic.plants import make_plant
-from concic.types import (
+from concic.core.errors import InputError, SimulationError
+from concic.core.types import (
     Observation,
     PathErrors,
     SteerCommand,
@@ -19,6 +16,9 @@ from concic.types import (
     signal_names,
     state_to_row,
 )
+from concic.paths import make_path
+from concic.plants import make_plant
+from concic.run.closed_loop import Hooks, simulate, steps_per_control
 from concic.vehicles import PRESETS
 
 V3 = PRESETS["concic3"]

@@ -16,9 +16,9 @@ import control
 import numpy as np
 import pytest
 
-from concic import GRAVITY_MPS2
-from concic import compare as cmp
+from concic.analysis import compare as cmp
 from concic.cli import main
+from concic.core.units import GRAVITY_MPS2
 from concic.dynamics import linear as lin
 from concic.plants import make_plant
 from concic.vehicles import PRESETS

@@ -1,8 +1,8 @@
-"""The layouts composed from models/parts/ with PyMJCF (concic.sim.compose).
+"""The layouts composed from models/parts/ with PyMJCF (concic.plants.mujoco.compose).
 
 The committed models/<name>/*.xml must equal a fresh composition, so a part and
 the layouts built from it can never drift apart. Names are checked against the
-naming rule of ``concic.sim.model.WheelParts`` (the plant's lookup), positions
+naming rule of ``concic.plants.mujoco.model.WheelParts`` (the plant's lookup), positions
 and mass balance against the preset Vehicle, read back through MuJoCo and
 dm_control's ``Physics.named`` indexers.
 """
@@ -15,8 +15,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from concic.sim import compose
-from concic.sim.model import MODELS_DIR, WheelParts
+from concic.plants.mujoco import compose
+from concic.plants.mujoco.model import MODELS_DIR, WheelParts
 from concic.vehicles import PRESETS
 
 if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
@@ -31,7 +31,7 @@ PARTS = sorted(compose.PARTS_DIR.glob("*.xml"))
 def test_committed_files_equal_a_fresh_composition():
     stale = compose.stale_files()
     assert stale == [], (
-        f"run `python -m concic.sim.compose --write`: {[str(p) for p in stale]} differ"
+        f"run `python -m concic.plants.mujoco.compose --write`: {[str(p) for p in stale]} differ"
     )
 
 
@@ -65,7 +65,7 @@ def test_writer_spelling_is_not_drift(tmp_path):
 @pytest.mark.parametrize("part", PARTS, ids=lambda p: p.stem)
 def test_every_part_opens_on_its_own_in_mujoco(part):
     """Each part compiles alone and carries the concic3 preset's physics (vehicles.md, the
-    template the composer and concic.sim.model rewrite per vehicle): checked against the
+    template the composer and concic.plants.mujoco.model rewrite per vehicle): checked against the
     preset and model.py's stated design fractions and formulas, recomputed here."""
     model = mujoco.MjModel.from_xml_path(str(part))
     if part.stem != "floor":  # the one part without defaults.xml (scene only)

@@ -20,18 +20,18 @@ from functools import cache
 
 import numpy as np
 import pytest
+from concic.controllers import resolve_controller
+from concic.controllers.speed import curvature_speed_limit, s_curve_braking_distance_m
 from scipy.integrate import solve_ivp
 
-from concic.closed_loop import simulate
+from concic.core.errors import InputError
+from concic.core.types import Observation, SteerCommand, VehicleState, WheelSpeedCommand
 from concic.dynamics.kinematic import body_velocities
-from concic.errors import InputError
 from concic.paths import make_path
 from concic.plants import make_plant
-from concic.scenario_inputs import SPEED_REF_MAX_JERK_MPS3
-from concic.types import Observation, SteerCommand, VehicleState, WheelSpeedCommand
+from concic.run.closed_loop import simulate
+from concic.run.inputs import SPEED_REF_MAX_JERK_MPS3
 from concic.vehicles import PRESETS
-from controllers import resolve_controller
-from controllers.speed import curvature_speed_limit, s_curve_braking_distance_m
 
 V3 = PRESETS["concic3"]
 DD = PRESETS["diffdrive"]
@@ -527,7 +527,7 @@ def test_speed_regulator_composes_with_differential_drive():
 
 
 def test_speed_regulated_refuses_bad_inner_parameters():
-    from concic.errors import InputError
+    from concic.core.errors import InputError
 
     with pytest.raises(InputError) as info:
         resolve_controller(
@@ -541,8 +541,8 @@ def test_speed_regulated_refuses_bad_inner_parameters():
 
 def test_the_sign_of_the_yaw_rate_term_is_the_one_that_reproduces_the_thesis():
     # equations.md: with the opposite sign on a*Omega neither thesis result holds
-    from controllers.base import steer_command
-    from controllers.nonlinear import NonlinearController, NonlinearParams
+    from concic.controllers.base import steer_command
+    from concic.controllers.nonlinear import NonlinearController, NonlinearParams
 
     class FlippedSign(NonlinearController):
         def __call__(self, obs):

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from concic import GRAVITY_MPS2
+from concic.core.units import GRAVITY_MPS2
 from concic.dynamics import linear as lin
 from concic.vehicles import PRESETS
 

@@ -10,10 +10,7 @@ import pytest
 import scipy.linalg
 from scipy.optimize import brentq
 
-from concic import GRAVITY_MPS2
-from concic.cli import main
-from concic.dynamics.linear import linear2, linear3
-from concic.loci import (
+from concic.analysis.loci import (
     eigen_loci,
     first_complex_speed,
     parse_speeds,
@@ -22,6 +19,9 @@ from concic.loci import (
     roll_cancellation,
     split_speed_mps,
 )
+from concic.cli import main
+from concic.core.units import GRAVITY_MPS2
+from concic.dynamics.linear import linear2, linear3
 from concic.vehicles import PRESETS
 
 NEAR_CANCEL = 0.05  # a zero within 5 % of the pole's magnitude: the pair contributes little

@@ -15,25 +15,25 @@ from functools import cache
 import control
 import numpy as np
 import pytest
-from scipy import linalg
-
-from concic.closed_loop import simulate
-from concic.dynamics.tracking import kinematic_slow_subsystem
-from concic.errors import InputError
-from concic.paths.shapes import circle, sine, straight
-from concic.plants import make_plant
-from concic.types import Observation, PathErrors, SteerCommand, VehicleState
-from concic.vehicles import PRESETS
-from controllers.lqr import (
+from concic.controllers.lqr import (
     LagAwareLqrController,
     LagAwareLqrParams,
     LqrController,
     LqrParams,
     trim_curvatures,
 )
-from controllers.lqr_double import DoubleSteerLqrController, DoubleSteerLqrParams
-from controllers.lqr_slow import SlowLqrController, SlowLqrParams, slow_lqr_gain
-from controllers.preview import PreviewController, PreviewParams, predict_pose
+from concic.controllers.lqr_double import DoubleSteerLqrController, DoubleSteerLqrParams
+from concic.controllers.lqr_slow import SlowLqrController, SlowLqrParams, slow_lqr_gain
+from concic.controllers.preview import PreviewController, PreviewParams, predict_pose
+from scipy import linalg
+
+from concic.core.errors import InputError
+from concic.core.types import Observation, PathErrors, SteerCommand, VehicleState
+from concic.dynamics.tracking import kinematic_slow_subsystem
+from concic.paths.shapes import circle, sine, straight
+from concic.plants import make_plant
+from concic.run.closed_loop import simulate
+from concic.vehicles import PRESETS
 
 V3 = PRESETS["concic3"]
 E0, TH0, SPEED = 0.2, math.pi / 8, 1.0  # the thesis's figure 7.7 case

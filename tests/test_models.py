@@ -16,8 +16,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from concic.errors import InputError
-from concic.sim.model import MODELS_DIR, TEMPLATES, compile_model
+from concic.core.errors import InputError
+from concic.plants.mujoco.model import MODELS_DIR, TEMPLATES, compile_model
 from concic.vehicles import PRESETS, Vehicle, load_vehicle_file
 
 SCENES = sorted(MODELS_DIR.glob("*/scene.xml"))

@@ -14,11 +14,11 @@ import control
 import numpy as np
 import pytest
 
-from concic import GRAVITY_MPS2
-from concic.errors import InputError, SimulationError
+from concic.core.errors import InputError, SimulationError
+from concic.core.types import Plant, Pose2D, SteerCommand, WheelSpeedCommand, state_to_row
+from concic.core.units import GRAVITY_MPS2
 from concic.plants import make_plant
-from concic.sim.tyres import TyreModel
-from concic.types import Plant, Pose2D, SteerCommand, WheelSpeedCommand, state_to_row
+from concic.plants.mujoco.tyres import TyreModel
 from concic.vehicles import PRESETS, Vehicle
 
 STEER_RAD = math.radians(2.0)
@@ -127,7 +127,7 @@ def test_steady_turn_yaw_rate_matches_linear_2dof_gain(plants, name, speed, stee
     else:
         # counter-phase with a close to b: V_w is the small residual of two nearly cancelling
         # axle terms (1.2e-4 m/s at 1 m/s), so a relative error means nothing; judge it, as
-        # concic.compare's reference scales do, against the crab speed V |delta_f| the same
+        # concic.analysis.compare's reference scales do, against the crab speed V |delta_f| the same
         # steer would give in phase.
         assert abs(s.lateral_speed_mps - v_w) <= STEADY_REL_TOL * speed * abs(d_f)
     assert s.forward_speed_mps == pytest.approx(speed, rel=1e-3)

@@ -12,14 +12,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from concic.controllers.lqr import LagAwareLqrController, LqrController, trim_curvatures
 from scipy.linalg import expm
 
-from concic.closed_loop import simulate
 from concic.dynamics.tracking import tracking_model
 from concic.paths.shapes import circle, lane_change
 from concic.plants import make_plant
+from concic.run.closed_loop import simulate
 from concic.vehicles import PRESETS
-from controllers.lqr import LagAwareLqrController, LqrController, trim_curvatures
 
 V3 = PRESETS["concic3"]
 SPEED, CONTROL_DT = 1.0, 0.02

@@ -19,7 +19,7 @@ import pytest
 from numpy.testing import assert_allclose
 from scipy.integrate import solve_ivp
 
-from concic import GRAVITY_MPS2
+from concic.core.units import GRAVITY_MPS2
 from concic.dynamics import kinematic as kin
 from concic.dynamics import linear as lin
 from concic.dynamics import nonlinear as nl

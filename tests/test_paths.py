@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from scipy.special import fresnel
 
-from concic.errors import InputError
+from concic.core.errors import InputError
+from concic.core.types import Pose2D
 from concic.paths import PathTracker, make_path, read_waypoints, spline_path
 from concic.paths.shapes import circle, figure_eight, spiral
-from concic.types import Pose2D
 
 SRC = "test.toml"
 

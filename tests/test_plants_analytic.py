@@ -13,11 +13,8 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from concic import GRAVITY_MPS2
-from concic.dynamics import linear as lin
-from concic.errors import InputError, SimulationError
-from concic.plants import PLANT_KINDS, make_plant
-from concic.types import (
+from concic.core.errors import InputError, SimulationError
+from concic.core.types import (
     Plant,
     Pose2D,
     SteerCommand,
@@ -25,6 +22,9 @@ from concic.types import (
     signal_names,
     state_to_row,
 )
+from concic.core.units import GRAVITY_MPS2
+from concic.dynamics import linear as lin
+from concic.plants import PLANT_KINDS, make_plant
 from concic.vehicles import PRESETS
 
 KINDS = tuple(k for k in PLANT_KINDS if k != "mujoco")

@@ -13,9 +13,9 @@ import pyarrow as pa
 import pytest
 from rerun.chunk import RrdReader
 
-from concic.recording import SERIES_ROOT, RunRecorder, read_series, read_static_text
-from concic.runner import FLUSH_EVERY_S, run_scenario
-from concic.scenario import scenario_from_mapping
+from concic.io.recording import SERIES_ROOT, RunRecorder, read_series, read_static_text
+from concic.run.runner import FLUSH_EVERY_S, run_scenario
+from concic.run.scenario import scenario_from_mapping
 from concic.vehicles import PRESETS
 
 DURATION_S = 17.3  # not a whole number of flush periods: the last block is partial
@@ -135,8 +135,8 @@ def test_channels_of_one_entity_must_share_their_times(tmp_path: Path) -> None:
 
 
 def test_mujoco_geometry_agrees_with_the_vehicle() -> None:
+    from concic.io.recording import geometry_from_mujoco
     from concic.plants import make_plant
-    from concic.recording import geometry_from_mujoco
 
     vehicle = PRESETS["concic3"]
     plant = make_plant("mujoco", vehicle, 0.001)
@@ -178,7 +178,7 @@ def test_fast_columns_are_the_arrays_reruns_own_builders_make() -> None:
     (same type, nullability and values), so the viewer reads them as its own."""
     import rerun as rr
 
-    from concic.recording import _scalar_rows, _vectors
+    from concic.io.recording import _scalar_rows, _vectors
 
     rng = np.random.default_rng(7)
     block = rng.standard_normal((40, 4))

@@ -7,19 +7,19 @@ import sys
 import textwrap
 
 import pytest
+from concic.controllers import REGISTRY, controller_class, resolve_controller
 
-from concic.errors import InputError
+from concic.core.errors import InputError
 from concic.paths import make_path
 from concic.plants import make_plant
-from concic.scenario import ControllerSpec, check_controller
+from concic.run.scenario import ControllerSpec, check_controller
 from concic.vehicles import PRESETS
-from controllers import REGISTRY, controller_class, resolve_controller
 
 MINE = ("proportional", "nonlinear", "pure_pursuit", "stanley", "diffdrive", "speed_regulated")
 
 USER_MODULE = '''
 from dataclasses import dataclass
-from concic.types import SteerCommand
+from concic.core.types import SteerCommand
 
 @dataclass(frozen=True)
 class Gains:
@@ -121,7 +121,7 @@ def test_a_scenario_names_the_controller_field():
 
 
 def test_user_module_class_runs_closed_loop(user_module):
-    from concic.closed_loop import simulate
+    from concic.run.closed_loop import simulate
 
     ctrl = resolve_controller(f"{user_module}:HoldLine", {"k": 1.5})
     assert ctrl.params.k == 1.5
@@ -156,7 +156,7 @@ def test_user_classes_are_refused_in_one_line(user_module, target, params, field
     "name, words",
     [
         ("no_such_module_xyz:Ctrl", "cannot import module 'no_such_module_xyz'"),
-        ("controllers.base:", "module:Class"),
+        ("concic.controllers.base:", "module:Class"),
         ("a:b:c", "module:Class"),
         ("", "non-empty"),
     ],
@@ -170,7 +170,7 @@ def test_bad_module_class_names(name, words):
 
 def test_a_missing_reserved_module_does_not_break_the_others(monkeypatch):
     # reserved names are imported only when asked for
-    monkeypatch.setitem(REGISTRY, "ghost", "controllers.ghost_module_xyz:Ghost")
+    monkeypatch.setitem(REGISTRY, "ghost", "concic.controllers.ghost_module_xyz:Ghost")
     with pytest.raises(InputError) as info:
         resolve_controller("ghost", {})
     assert "cannot import" in info.value.message

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from concic.runner import run_scenario
-from concic.scenario import load_scenario
+from concic.run.runner import run_scenario
+from concic.run.scenario import load_scenario
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 
@@ -26,10 +26,10 @@ def test_curvature_speed_ramps_from_the_initial_speed() -> None:
     them by j / w^2 and j / (e w). The loop's response to the reference is computed here
     with scipy (lsim of T(s)), independently of the plant, and the plant is checked against
     it; the same loop on the old corner ramp is shown to break the bounds the test asserts."""
+    from concic.controllers.speed import RateLimiter
     from scipy import signal
 
-    from concic.scenario_inputs import SPEED_REF_MAX_JERK_MPS3
-    from controllers.speed import RateLimiter
+    from concic.run.inputs import SPEED_REF_MAX_JERK_MPS3
 
     scenario = load_scenario(
         SCENARIOS / "spiral_speed_regulation.toml",
@@ -76,7 +76,7 @@ def test_curvature_speed_ramps_from_the_initial_speed() -> None:
 
 
 def diffdrive_circle(radius_m: float, speed_mps: float, duration_s: float):
-    from concic.scenario import scenario_from_mapping
+    from concic.run.scenario import scenario_from_mapping
 
     return scenario_from_mapping(
         {
@@ -96,7 +96,7 @@ def test_diffdrive_effort_is_the_wheel_speed_difference_not_a_zero_steer() -> No
     """On a circle of radius R at V from on the path, Omega = V / R, so the commanded
     omega_R - omega_L = 2 d V / (R r) throughout and its integral of squares is that squared
     times the duration; the steering-angle effort is n/a (None), not 0."""
-    from concic.commands.run import format_summary
+    from concic.cli.commands.run import format_summary
 
     radius, speed, duration = 2.0, 0.8, 5.0
     scenario = diffdrive_circle(radius, speed, duration)
@@ -122,9 +122,9 @@ def test_overspeed_on_the_tightest_curve_is_refused(tmp_path: Path, capsys) -> N
     """V^2 / R above mu g: a 0.45 m circle at 2 m/s needs 8.9 m/s^2, concic3's tyres give
     0.8 g = 7.85 m/s^2, so speeds up to sqrt(mu g R) = 1.879 m/s load and faster ones are
     refused naming speed.speed_mps and that maximum; the CLI exits 2 and writes nothing."""
-    from concic import GRAVITY_MPS2
     from concic.cli import main
-    from concic.errors import InputError
+    from concic.core.errors import InputError
+    from concic.core.units import GRAVITY_MPS2
 
     circle = SCENARIOS / "circle.toml"
     radius = 0.45
@@ -148,8 +148,8 @@ def test_curvature_speed_checks_its_own_bound_against_mu_g() -> None:
     """A curvature-regulated speed holds V^2 kappa <= max_lateral_accel_mps2, so that bound
     (not max_speed_mps) is what must stay below mu g; 2 m/s on the spiral's 1.43 m radius end
     is allowed because the regulator slows down there."""
-    from concic import GRAVITY_MPS2
-    from concic.errors import InputError
+    from concic.core.errors import InputError
+    from concic.core.units import GRAVITY_MPS2
 
     spiral = SCENARIOS / "spiral_speed_regulation.toml"
     scenario = load_scenario(spiral, ["speed.max_speed_mps=5.0"])
@@ -176,8 +176,8 @@ def test_figures_name_what_they_plot_and_show_speed_and_offset_along_the_path() 
     straight is a 2 mm band at the plane's equal aspect)."""
     import matplotlib.pyplot as plt
 
-    from concic.run_figures import build_figures
-    from concic.scenario import scenario_from_mapping
+    from concic.io.figures import build_figures
+    from concic.run.scenario import scenario_from_mapping
 
     diff = run_scenario(diffdrive_circle(2.0, 0.8, 2.0), record=False, figures=False)
     figs = build_figures(diff)
@@ -221,7 +221,7 @@ def test_figures_name_what_they_plot_and_show_speed_and_offset_along_the_path() 
 def test_batch_table_tells_a_g_sweep_apart(tmp_path: Path) -> None:
     """Every row of the g sweep is the 'nonlinear' law: the table names each scenario and the
     parameter that differs (g), not k_1 or k_2, which are the same in every file."""
-    from concic.commands.batch import _one, format_table
+    from concic.cli.commands.batch import _one, format_table
 
     files = [SCENARIOS / "g_sweep" / f"g{g}.toml" for g in ("0.3", "1.5")]
     summaries = [
@@ -325,7 +325,7 @@ def test_summary_times_are_whole_physics_steps_without_float_noise(tmp_path: Pat
     arrays keep that, summary.json writes 0.102 (the step's resolution)."""
     import json
 
-    from concic.scenario import scenario_from_mapping
+    from concic.run.scenario import scenario_from_mapping
 
     scenario = scenario_from_mapping(
         {
@@ -357,7 +357,7 @@ def test_jerk_limited_rate_limiter_lands_without_passing_and_follows_a_ramp() ->
     at j, then falls at j: Delta v = a_peak^2 / j when a_peak < a) sets its peak rate; a
     target moving at r is followed with no lag (its rate is fed forward), where the sqrt law
     alone would trail it by r^2 / (2 j)."""
-    from controllers.speed import RateLimiter
+    from concic.controllers.speed import RateLimiter
 
     a, d, j, dt = 0.5, 1.0, 0.1, 0.01
     lim = RateLimiter(a, d, j)

@@ -12,10 +12,10 @@ import pytest
 from _standin import KinematicStandIn
 from scipy.linalg import expm
 
-from concic.metrics import settling_time_s
-from concic.recording import read_series
-from concic.runner import run_scenario
-from concic.scenario import scenario_from_mapping
+from concic.io.recording import read_series
+from concic.run.metrics import settling_time_s
+from concic.run.runner import run_scenario
+from concic.run.scenario import scenario_from_mapping
 from concic.vehicles import PRESETS
 
 

@@ -15,10 +15,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from concic.errors import InputError
-from concic.plants.analytic import AnalyticPlant
-from concic.runner import run_scenario
-from concic.scenario import apply_overrides, dumps_toml, load_scenario, scenario_from_mapping
+from concic.core.errors import InputError
+from concic.plants.analytic.plant import AnalyticPlant
+from concic.run.runner import run_scenario
+from concic.run.scenario import apply_overrides, dumps_toml, load_scenario, scenario_from_mapping
 from concic.vehicles import PRESETS, Layout
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -16,10 +16,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from concic.metrics import SETTLE_BAND_M
-from concic.runner import run_scenario
-from concic.scenario import load_scenario
-from concic.scenario_inputs import SPEED_REF_MAX_JERK_MPS3
+from concic.run.inputs import SPEED_REF_MAX_JERK_MPS3
+from concic.run.metrics import SETTLE_BAND_M
+from concic.run.runner import run_scenario
+from concic.run.scenario import load_scenario
 
 SCEN = Path(__file__).resolve().parents[1] / "scenarios"
 
@@ -348,7 +348,7 @@ def _summary(**over) -> dict:
 def test_run_summary_text_says_na_and_laps_where_never_and_percent_were_wrong() -> None:
     """A run starting on the path (the pulse, lane change, figure-eight files) has no
     overshoot: it printed "overshoot never"; a closed path lapped printed "110.2 % of the path"."""
-    from concic.commands.run import format_summary
+    from concic.cli.commands.run import format_summary
 
     text = format_summary(_summary(overshoot_m=None, path_completion=1.1022))
     assert "settling to 2 cm never" in text  # None there does mean it never settled

@@ -10,9 +10,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from concic.cli import main
-from concic.dynamics.linear import linear6, steady_yaw_rate_gain, steer_map
-from concic.sensitivity import (
+from concic.analysis.sensitivity import (
     PARAMETER_NAMES,
     PARAMETERS,
     VECTORS,
@@ -21,6 +19,8 @@ from concic.sensitivity import (
     run_study,
     sixth_order_matrices,
 )
+from concic.cli import main
+from concic.dynamics.linear import linear6, steady_yaw_rate_gain, steer_map
 from concic.vehicles import PRESETS
 
 ROLL_PARAMETERS = ("M_s", "I_x", "K_phi", "D_phi", "h")
@@ -308,7 +308,7 @@ STRAIGHT = 'shape = "line"\nlength_m = 20.0\n'
 def test_closed_loop_parameters_the_plant_model_lacks_change_nothing(tmp_path):
     """nonlinear2 has no roll degree of freedom: the roll parameters cannot move its
     tracking; mass, yaw inertia, tyres, geometry and the steering lag do."""
-    from concic.sensitivity import run_closed_loop_study
+    from concic.analysis.sensitivity import run_closed_loop_study
 
     sc = write_scenario(tmp_path, "nonlinear2", LANE_CHANGE, duration_s=3.0)
     study = run_closed_loop_study(sc, perturb=0.2)
@@ -326,7 +326,7 @@ def test_closed_loop_parameters_the_plant_model_lacks_change_nothing(tmp_path):
 def test_kinematic_plant_tracking_knows_only_geometry_and_lag(tmp_path):
     """A no-slip plant has no inertia or tyre in its motion (the speed loop's force scales
     with M and cancels): only a, b and tau reach the offset."""
-    from concic.sensitivity import run_closed_loop_study
+    from concic.analysis.sensitivity import run_closed_loop_study
 
     sc = write_scenario(tmp_path, "kinematic", LANE_CHANGE, duration_s=3.0)
     study = run_closed_loop_study(sc, perturb=0.2)
@@ -363,7 +363,7 @@ def linear_kinematic_offsets(v, speed, dt, n_sub, n_ctrl, e0):
 def test_closed_loop_changes_match_the_linearised_kinematic_loop(tmp_path):
     """The +/-20 % changes of the RMS offset for a, b and the lag agree with the same changes
     of an independent linear discrete-time model of the loop (small offset: tan, sin linear)."""
-    from concic.sensitivity import run_closed_loop_study
+    from concic.analysis.sensitivity import run_closed_loop_study
 
     e0, duration = 0.02, 6.0
     sc = write_scenario(tmp_path, "kinematic", STRAIGHT, duration_s=duration, offset_m=e0)
@@ -458,7 +458,7 @@ def test_nominal_run_that_leaves_the_path_is_a_simulation_error(tmp_path, capsys
 def test_closed_loop_runs_that_fail_or_are_refused(tmp_path):
     """A perturbed run that leaves the path ranks first (infinitely fragile); a perturbed
     vehicle that breaks the parameter rules (M below M_s) is reported, not run."""
-    from concic.sensitivity import run_closed_loop_study
+    from concic.analysis.sensitivity import run_closed_loop_study
 
     # The limit is set from a first study without one: halfway between the largest
     # max |offset| of the runs that must complete and that of a x 1.25, so no snapshot

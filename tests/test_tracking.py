@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+from concic.core.types import Pose2D
 from concic.dynamics.tracking import (
     SLOW_STATES,
     kinematic_slow_subsystem,
@@ -17,7 +18,6 @@ from concic.dynamics.tracking import (
     tracking_model,
 )
 from concic.paths.shapes import circle, straight
-from concic.types import Pose2D
 from concic.vehicles import PRESETS
 
 VEHICLE = PRESETS["concic3"]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from concic.sim import tyres as ty
+from concic.plants.mujoco import tyres as ty
 
 N_WHEELS = 400
 

@@ -10,8 +10,8 @@ import math
 
 import pytest
 
-from concic import GRAVITY_MPS2
-from concic.errors import InputError
+from concic.core.errors import InputError
+from concic.core.units import GRAVITY_MPS2
 from concic.vehicles import (
     PRESETS,
     Layout,

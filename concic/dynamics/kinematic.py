@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from concic import GRAVITY_MPS2
+from concic.core.units import GRAVITY_MPS2
 from concic.dynamics.nonlinear import POSE_STATES, STEER_STATES
 from concic.vehicles import Vehicle
 

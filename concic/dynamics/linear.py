@@ -18,7 +18,7 @@ from enum import StrEnum
 import control
 import numpy as np
 
-from concic import GRAVITY_MPS2
+from concic.core.units import GRAVITY_MPS2
 from concic.vehicles import Vehicle
 
 STATES_2DOF = ("lateral_speed_mps", "yaw_rate_radps")

@@ -39,7 +39,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from concic import GRAVITY_MPS2
+from concic.core.units import GRAVITY_MPS2
 from concic.vehicles import Vehicle
 
 POSE_STATES = ("x_m", "y_m", "yaw_rad")

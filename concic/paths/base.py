@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from concic.types import PathErrors, Pose2D, PreviewPoint
+from concic.core.types import PathErrors, Pose2D, PreviewPoint
 
 DEFAULT_WINDOW_M = 1.5
 """Half-width of the warm-started projection search (m): far more than a

@@ -26,7 +26,7 @@ from collections.abc import Mapping
 from pathlib import Path as FilePath
 from typing import Any
 
-from concic.errors import InputError
+from concic.core.errors import InputError
 from concic.paths import shapes
 from concic.paths.base import Path
 from concic.paths.waypoints import read_waypoints, spline_path

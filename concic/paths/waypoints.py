@@ -16,7 +16,7 @@ from pathlib import Path as FilePath
 import numpy as np
 from scipy import interpolate
 
-from concic.errors import InputError
+from concic.core.errors import InputError
 from concic.paths.base import Path
 from concic.paths.shapes import NODE_SPACING_M, from_parametric
 

@@ -1,7 +1,7 @@
-"""Plant factory: every plant kind behind the one ``concic.types.Plant`` protocol.
+"""Plant factory: every plant kind behind the one ``concic.core.types.Plant`` protocol.
 
-Analytical plants live in ``concic.plants.analytic``; the MuJoCo plant in
-``concic.sim.plant``. Imports are lazy so that choosing an analytical plant
+Analytical plants live in ``concic.plants.analytic.plant``; the MuJoCo plant in
+``concic.plants.mujoco.plant``. Imports are lazy so that choosing an analytical plant
 never loads MuJoCo.
 """
 
@@ -10,19 +10,19 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-from concic.errors import InputError
-from concic.types import Plant
+from concic.core.errors import InputError
+from concic.core.types import Plant
 from concic.vehicles import Vehicle
 
 # kind -> (module, factory function name); each factory is f(vehicle, physics_dt_s, **options)
 PLANT_KINDS: dict[str, tuple[str, str]] = {
-    "mujoco": ("concic.sim.plant", "make_mujoco_plant"),
-    "nonlinear4w": ("concic.plants.analytic", "make_nonlinear4w_plant"),
-    "nonlinear3": ("concic.plants.analytic", "make_nonlinear3_plant"),
-    "nonlinear2": ("concic.plants.analytic", "make_nonlinear2_plant"),
-    "linear3": ("concic.plants.analytic", "make_linear3_plant"),
-    "linear2": ("concic.plants.analytic", "make_linear2_plant"),
-    "kinematic": ("concic.plants.analytic", "make_kinematic_plant"),
+    "mujoco": ("concic.plants.mujoco.plant", "make_mujoco_plant"),
+    "nonlinear4w": ("concic.plants.analytic.plant", "make_nonlinear4w_plant"),
+    "nonlinear3": ("concic.plants.analytic.plant", "make_nonlinear3_plant"),
+    "nonlinear2": ("concic.plants.analytic.plant", "make_nonlinear2_plant"),
+    "linear3": ("concic.plants.analytic.plant", "make_linear3_plant"),
+    "linear2": ("concic.plants.analytic.plant", "make_linear2_plant"),
+    "kinematic": ("concic.plants.analytic.plant", "make_kinematic_plant"),
 }
 
 

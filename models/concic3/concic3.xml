@@ -1,11 +1,12 @@
 <!-- CONCIC III (Mehrabi, "Path Tracking Control of Automated Vehicles"), double-steering AGV:
      fore and aft steer-drive units, two side casters.
 
-     GENERATED from models/parts/*.xml by concic.sim.compose (write mode): edit the parts
-     or concic/sim/compose.py and regenerate, not this file (tests/test_compose.py).
-     Template: the numbers are the concic3 preset's (an ASSUMED parameter set);
-     concic.sim.model rewrites every mass, inertia, position, size and gain from the
-     Vehicle dataclass, so this file serves any double_steer vehicle file.
+     GENERATED from models/parts/*.xml by concic.plants.mujoco.compose (write mode): edit the
+     parts or concic/plants/mujoco/compose.py and regenerate, not this file
+     (tests/test_compose.py). Template: the numbers are the concic3 preset's (an ASSUMED
+     parameter set); concic.plants.mujoco.model rewrites every mass, inertia, position,
+     size and gain from the Vehicle dataclass, so this file serves any double_steer vehicle
+     file.
      Frames: base origin at the vehicle's CG at zero roll, U = +x forward, W = +y left. -->
 <mujoco model="concic3">
   <compiler autolimits="true" angle="radian"/>

@@ -1,10 +1,11 @@
 <!-- Differential drive (CONCIC II layout, thesis 7.4): driven side wheels, fore and aft casters.
 
-     GENERATED from models/parts/*.xml by concic.sim.compose (write mode): edit the parts
-     or concic/sim/compose.py and regenerate, not this file (tests/test_compose.py).
-     Template: the numbers are the diffdrive preset's (an ASSUMED parameter set);
-     concic.sim.model rewrites every mass, inertia, position, size and gain from the
-     Vehicle dataclass, so this file serves any diffdrive vehicle file.
+     GENERATED from models/parts/*.xml by concic.plants.mujoco.compose (write mode): edit the
+     parts or concic/plants/mujoco/compose.py and regenerate, not this file
+     (tests/test_compose.py). Template: the numbers are the diffdrive preset's (an ASSUMED
+     parameter set); concic.plants.mujoco.model rewrites every mass, inertia, position,
+     size and gain from the Vehicle dataclass, so this file serves any diffdrive vehicle
+     file.
      Frames: base origin at the vehicle's CG at zero roll, U = +x forward, W = +y left. -->
 <mujoco model="diffdrive">
   <compiler autolimits="true" angle="radian"/>

@@ -1,5 +1,5 @@
 <!-- diffdrive scene (open this in the MuJoCo viewer). GENERATED from
-     models/parts/floor.xml by concic.sim.compose (write mode). -->
+     models/parts/floor.xml by concic.plants.mujoco.compose (write mode). -->
 <mujoco model="diffdrive scene">
   <include file="diffdrive.xml"/>
   <statistic extent="2" center="0 0 0.3"/>

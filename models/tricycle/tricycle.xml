@@ -1,10 +1,11 @@
 <!-- CONCIC III in tricycle form (thesis 7.2): steered fore unit, two fixed driven aft wheels.
 
-     GENERATED from models/parts/*.xml by concic.sim.compose (write mode): edit the parts
-     or concic/sim/compose.py and regenerate, not this file (tests/test_compose.py).
-     Template: the numbers are the tricycle preset's (an ASSUMED parameter set);
-     concic.sim.model rewrites every mass, inertia, position, size and gain from the
-     Vehicle dataclass, so this file serves any tricycle vehicle file.
+     GENERATED from models/parts/*.xml by concic.plants.mujoco.compose (write mode): edit the
+     parts or concic/plants/mujoco/compose.py and regenerate, not this file
+     (tests/test_compose.py). Template: the numbers are the tricycle preset's (an ASSUMED
+     parameter set); concic.plants.mujoco.model rewrites every mass, inertia, position,
+     size and gain from the Vehicle dataclass, so this file serves any tricycle vehicle
+     file.
      Frames: base origin at the vehicle's CG at zero roll, U = +x forward, W = +y left. -->
 <mujoco model="tricycle">
   <compiler autolimits="true" angle="radian"/>

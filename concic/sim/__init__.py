@@ -1,1 +1,0 @@
-"""MuJoCo testbed: Vehicle -> MJCF builder (model), tyre-force kernel (tyres), plant (plant)."""
