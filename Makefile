@@ -13,9 +13,17 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/concic demo
 
-test: $(STAMP)
-	$(VENV)/bin/ruff check .
+test: lint
 	$(PY) -m pytest -q -n 2
+
+# ruff, then the layer contracts (.importlinter) on the installed layout, staged in a temporary
+# folder: grimp reads packages from the filesystem and cannot see setuptools' package-dir
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+	@stage=$$(mktemp -d) && cp -r concic "$$stage/" && cp -r controllers "$$stage/concic/" && \
+	  (cd "$$stage" && PYTHONPATH="$$stage" $(CURDIR)/$(VENV)/bin/lint-imports \
+	    --config $(CURDIR)/.importlinter --no-cache); rc=$$?; rm -rf "$$stage"; exit $$rc
 
 bench: $(STAMP)
 	$(PY) -m bench

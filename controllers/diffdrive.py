@@ -29,7 +29,6 @@ import math
 from dataclasses import dataclass
 
 from concic.controllers.base import Params, param, require_layout
-
 from concic.core.types import Observation, WheelSpeedCommand
 from concic.paths.base import Path
 from concic.vehicles import Layout, Vehicle

@@ -40,6 +40,7 @@ from typing import Any
 
 import control
 import numpy as np
+
 from concic.controllers.base import (
     STEERED_LAYOUTS,
     Params,
@@ -48,7 +49,6 @@ from concic.controllers.base import (
     param,
     require_layout,
 )
-
 from concic.core.types import Observation, SteerCommand
 from concic.dynamics.tracking import TrackingModel, steady_state, tracking_model
 from concic.paths.base import Path

@@ -20,9 +20,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from concic.controllers.base import Params, param
 from concic.controllers.lqr import LqrController, schedule_min_speed_param, schedule_points_param
-
 from concic.vehicles import Layout, Vehicle
 
 

@@ -31,6 +31,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from concic.controllers.base import (
     STEERED_LAYOUTS,
     Params,
@@ -48,7 +49,6 @@ from concic.controllers.lqr import (
     tracking_state,
     trim_curvatures,
 )
-
 from concic.core.types import Observation, SteerCommand
 from concic.dynamics.tracking import (
     kinematic_slow_subsystem,

@@ -27,6 +27,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+
 from concic.controllers.base import (
     STEERED_LAYOUTS,
     Params,
@@ -42,7 +43,6 @@ from concic.controllers.lqr import (
     trim_curvatures,
 )
 from concic.controllers.lqr_slow import SlowLqrController, SlowLqrParams
-
 from concic.core.types import Observation, Pose2D, SteerCommand, VehicleState
 from concic.paths.base import Path
 from concic.vehicles import Vehicle

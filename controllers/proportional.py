@@ -12,7 +12,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from concic.controllers.base import STEERED_LAYOUTS, Params, param, require_layout, steer_command
-
 from concic.core.types import Observation, SteerCommand
 from concic.paths.base import Path
 from concic.vehicles import Vehicle

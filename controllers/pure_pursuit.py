@@ -23,7 +23,6 @@ import math
 from dataclasses import dataclass
 
 from concic.controllers.base import STEERED_LAYOUTS, Params, param, require_layout, steer_command
-
 from concic.core.types import Observation, SteerCommand
 from concic.paths.base import Path
 from concic.vehicles import Vehicle

@@ -31,13 +31,16 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
-from concic.controllers.base import Params, param
 
+from concic.controllers.base import Params, param
 from concic.core.errors import InputError
 from concic.core.types import Command, Observation, SteerCommand
 from concic.paths.base import Path
-from concic.run.inputs import SPEED_REF_MAX_JERK_MPS3
 from concic.vehicles import Vehicle
+
+# jerk bound of the curvature speed reference's S-curve (concic.run.inputs.SpeedReference and
+# SpeedRegulatedController share it)
+SPEED_REF_MAX_JERK_MPS3 = 0.1
 
 
 def curvature_speed_limit(

@@ -21,7 +21,6 @@ import math
 from dataclasses import dataclass
 
 from concic.controllers.base import STEERED_LAYOUTS, Params, param, require_layout, steer_command
-
 from concic.core.types import Observation, Pose2D, SteerCommand
 from concic.paths.base import Path, wrap_angle
 from concic.vehicles import Vehicle

@@ -20,10 +20,10 @@ from functools import cache
 
 import numpy as np
 import pytest
-from concic.controllers import resolve_controller
-from concic.controllers.speed import curvature_speed_limit, s_curve_braking_distance_m
 from scipy.integrate import solve_ivp
 
+from concic.controllers import resolve_controller
+from concic.controllers.speed import curvature_speed_limit, s_curve_braking_distance_m
 from concic.core.errors import InputError
 from concic.core.types import Observation, SteerCommand, VehicleState, WheelSpeedCommand
 from concic.dynamics.kinematic import body_velocities

@@ -15,6 +15,8 @@ from functools import cache
 import control
 import numpy as np
 import pytest
+from scipy import linalg
+
 from concic.controllers.lqr import (
     LagAwareLqrController,
     LagAwareLqrParams,
@@ -25,8 +27,6 @@ from concic.controllers.lqr import (
 from concic.controllers.lqr_double import DoubleSteerLqrController, DoubleSteerLqrParams
 from concic.controllers.lqr_slow import SlowLqrController, SlowLqrParams, slow_lqr_gain
 from concic.controllers.preview import PreviewController, PreviewParams, predict_pose
-from scipy import linalg
-
 from concic.core.errors import InputError
 from concic.core.types import Observation, PathErrors, SteerCommand, VehicleState
 from concic.dynamics.tracking import kinematic_slow_subsystem

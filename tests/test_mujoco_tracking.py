@@ -12,9 +12,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from concic.controllers.lqr import LagAwareLqrController, LqrController, trim_curvatures
 from scipy.linalg import expm
 
+from concic.controllers.lqr import LagAwareLqrController, LqrController, trim_curvatures
 from concic.dynamics.tracking import tracking_model
 from concic.paths.shapes import circle, lane_change
 from concic.plants import make_plant

@@ -178,28 +178,28 @@ def test_fast_columns_are_the_arrays_reruns_own_builders_make() -> None:
     (same type, nullability and values), so the viewer reads them as its own."""
     import rerun as rr
 
-    from concic.io.recording import _scalar_rows, _vectors
+    from concic.io.recording import scalar_rows, vector_rows
 
     rng = np.random.default_rng(7)
     block = rng.standard_normal((40, 4))
-    mine = _scalar_rows(rr.Scalars.descriptor_scalars(), block, {}).as_arrow_array()
+    mine = scalar_rows(rr.Scalars.descriptor_scalars(), block, {}).as_arrow_array()
     (theirs,) = rr.Scalars.columns(scalars=block.ravel()).partition(np.full(40, 4))
     assert mine.equals(theirs.as_arrow_array())
     xyz, quat = rng.standard_normal((9, 3)), rng.standard_normal((9, 4))
     translation, rotation = rr.Transform3D.columns(translation=xyz, quaternion=quat)
     assert (
-        _vectors(translation.component_descriptor(), xyz)
+        vector_rows(translation.component_descriptor(), xyz)
         .as_arrow_array()
         .equals(translation.as_arrow_array())
     )
     assert (
-        _vectors(rotation.component_descriptor(), quat)
+        vector_rows(rotation.component_descriptor(), quat)
         .as_arrow_array()
         .equals(rotation.as_arrow_array())
     )
     (positions,) = rr.Points3D.columns(positions=xyz)
     assert (
-        _vectors(rr.Points3D.descriptor_positions(), xyz)
+        vector_rows(rr.Points3D.descriptor_positions(), xyz)
         .as_arrow_array()
         .equals(positions.as_arrow_array())
     )

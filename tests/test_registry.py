@@ -7,8 +7,8 @@ import sys
 import textwrap
 
 import pytest
-from concic.controllers import REGISTRY, controller_class, resolve_controller
 
+from concic.controllers import REGISTRY, controller_class, resolve_controller
 from concic.core.errors import InputError
 from concic.paths import make_path
 from concic.plants import make_plant

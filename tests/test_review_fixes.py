@@ -26,9 +26,9 @@ def test_curvature_speed_ramps_from_the_initial_speed() -> None:
     them by j / w^2 and j / (e w). The loop's response to the reference is computed here
     with scipy (lsim of T(s)), independently of the plant, and the plant is checked against
     it; the same loop on the old corner ramp is shown to break the bounds the test asserts."""
-    from concic.controllers.speed import RateLimiter
     from scipy import signal
 
+    from concic.controllers.speed import RateLimiter
     from concic.run.inputs import SPEED_REF_MAX_JERK_MPS3
 
     scenario = load_scenario(
@@ -221,11 +221,12 @@ def test_figures_name_what_they_plot_and_show_speed_and_offset_along_the_path() 
 def test_batch_table_tells_a_g_sweep_apart(tmp_path: Path) -> None:
     """Every row of the g sweep is the 'nonlinear' law: the table names each scenario and the
     parameter that differs (g), not k_1 or k_2, which are the same in every file."""
-    from concic.cli.commands.batch import _one, format_table
+    from concic.cli.commands.batch import format_table, run_one
 
     files = [SCENARIOS / "g_sweep" / f"g{g}.toml" for g in ("0.3", "1.5")]
     summaries = [
-        _one(str(f), None, ["simulation.duration_s=0.2"], None, str(tmp_path), False) for f in files
+        run_one(str(f), None, ["simulation.duration_s=0.2"], None, str(tmp_path), False)
+        for f in files
     ]
     header, _, *rows = format_table(summaries).splitlines()
     assert header.split()[:3] == ["scenario", "controller", "params"]

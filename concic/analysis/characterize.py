@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 from scipy.signal import BadCoefficients
 
-from concic.core.errors import InputError
+from concic.core.errors import ParameterError
 from concic.dynamics.linear import (
     INPUTS_2,
     STATES_3DOF,
@@ -57,25 +57,25 @@ kinematic (no-slip) vehicle; this is the usual singular-perturbation margin.
 """
 
 # Transfer-function outputs: state index in the 3-DOF layout; roll is not in the 2-DOF model.
-_TF_OUTPUTS = {"lateral_speed_mps": 0, "yaw_rate_radps": 1, "roll_rad": 3}
+TF_OUTPUTS = {"lateral_speed_mps": 0, "yaw_rate_radps": 1, "roll_rad": 3}
 assert STATES_3DOF[3] == "roll_rad" and STATES_3DOF[1] == "yaw_rate_radps"
 
 
-def check_speed(speed_mps: float, flag: str = "--speed") -> float:
+def check_speed(speed_mps: float, parameter: str = "speed") -> float:
     """The forward speed every linear model needs: finite and > 0."""
     if not (isinstance(speed_mps, int | float) and math.isfinite(speed_mps) and speed_mps > 0):
-        raise InputError(flag, "speed", f"must be a finite number > 0 m/s, got {speed_mps!r}")
+        raise ParameterError(parameter, f"must be a finite number > 0 m/s, got {speed_mps!r}")
     return float(speed_mps)
 
 
-def check_layout(vehicle: Vehicle, flag: str = "--vehicle") -> None:
+def check_layout(vehicle: Vehicle, parameter: str = "vehicle") -> None:
     """The chapter 5-6 models are bicycle models driven by steering angles."""
     if vehicle.layout is Layout.DIFFDRIVE:
-        raise InputError(
-            flag,
-            "layout",
+        raise ParameterError(
+            parameter,
             f"{vehicle.name!r} is a diffdrive vehicle with no steered axle; the chapter 5-6 "
             "models need layout double_steer, tricycle or car",
+            field="layout",
         )
 
 
@@ -148,7 +148,7 @@ def _pairs(values: np.ndarray) -> list[list[float]]:
     return [[float(z.real), float(z.imag)] for z in sorted(values, key=lambda z: (z.real, z.imag))]
 
 
-def _tf_entry(a_mat, b_col, out_index: int) -> dict[str, Any]:
+def tf_entry(a_mat, b_col, out_index: int) -> dict[str, Any]:
     import control
 
     n = a_mat.shape[0]
@@ -185,10 +185,10 @@ def transfer_functions(v: Vehicle, speed_mps: float) -> dict[str, dict[str, dict
     for name in steer_inputs(v):
         col = INPUTS_2.index(name)
         per_output: dict[str, dict[str, Any]] = {}
-        for out_name, idx in _TF_OUTPUTS.items():
-            entry = {"3dof": _tf_entry(a3, b3[:, col], idx)}
+        for out_name, idx in TF_OUTPUTS.items():
+            entry = {"3dof": tf_entry(a3, b3[:, col], idx)}
             if idx < 2:
-                entry["2dof"] = _tf_entry(a2, b2[:, col], idx)
+                entry["2dof"] = tf_entry(a2, b2[:, col], idx)
             per_output[out_name] = entry
         out[name] = per_output
     return out
@@ -209,7 +209,7 @@ def response_mismatch(v: Vehicle, speed_mps: float, up_to_radps: float) -> dict[
     for name in steer_inputs(v):
         col = INPUTS_2.index(name)
         for out_name in worst:
-            idx = _TF_OUTPUTS[out_name]
+            idx = TF_OUTPUTS[out_name]
             g3 = _freq_response(a3, b3[:, col], idx, omegas)
             g2 = _freq_response(a2, b2[:, col], idx, omegas)
             rel = float(np.max(np.abs(g3 - g2)) / np.max(np.abs(g3)))
@@ -386,7 +386,7 @@ def characterize(
     check_layout(v)
     speed_mps = check_speed(speed_mps)
     if path_bandwidth_radps is not None:
-        path_bandwidth_radps = check_positive(path_bandwidth_radps, "--path-bandwidth", "rad/s")
+        path_bandwidth_radps = check_positive(path_bandwidth_radps, "path_bandwidth", "rad/s")
     return Characterisation(
         vehicle=v,
         speed_mps=speed_mps,
@@ -400,11 +400,9 @@ def characterize(
     )
 
 
-def check_positive(value: float, flag: str, unit: str) -> float:
+def check_positive(value: float, parameter: str, unit: str) -> float:
     if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-        raise InputError(
-            flag, flag.lstrip("-").replace("-", "_"), f"must be > 0 {unit}, got {value!r}"
-        )
+        raise ParameterError(parameter, f"must be > 0 {unit}, got {value!r}")
     return float(value)
 
 

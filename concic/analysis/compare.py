@@ -51,7 +51,7 @@ from typing import Any
 import numpy as np
 from scipy.linalg import expm
 
-from concic.core.errors import InputError
+from concic.core.errors import InputError, ParameterError
 from concic.core.types import BODY_SIGNALS, Plant, Pose2D, SteerCommand, VehicleState, signal_names
 from concic.core.units import GRAVITY_MPS2
 from concic.dynamics import linear as lin
@@ -173,15 +173,12 @@ def _cumtrapz(y: np.ndarray, t: np.ndarray) -> np.ndarray:
 
 def check_steer_mode(v: Vehicle, mode: str) -> None:
     if mode not in STEER_MODES:
-        raise InputError(
-            "--steer", "steer", f"must be one of {', '.join(STEER_MODES)}, got {mode!r}"
-        )
+        raise ParameterError("steer", f"must be one of {', '.join(STEER_MODES)}, got {mode!r}")
     axles = v.steered_axles
     need = {"front": {Axle.FRONT}, "rear": {Axle.REAR}}.get(mode, {Axle.FRONT, Axle.REAR})
     if not need <= set(axles):
         has = ", ".join(str(a) for a in axles) or "none"
-        raise InputError(
-            "--steer",
+        raise ParameterError(
             "steer",
             f"{v.name} ({v.layout}) steers only: {has}; {mode!r} needs {', '.join(sorted(need))}",
         )
@@ -194,8 +191,7 @@ def settle_time_s(v: Vehicle, speed: float) -> float:
         a_mat, _ = lin.with_steer_lag(a_mat, np.zeros((a_mat.shape[0], 2)), v.steer_lag_s)
     sigma = float(np.min(-np.real(np.linalg.eigvals(a_mat))))
     if not sigma > 0:
-        raise InputError(
-            "--speed",
+        raise ParameterError(
             "speed",
             f"{v.name} is unstable at {speed:g} m/s (linear 3-DOF eigenvalue with real part "
             f"{-sigma:.3g} 1/s); an open-loop comparison needs a stable vehicle",
@@ -227,14 +223,11 @@ def make_manoeuvre(
       amplitude beyond the steer limit is clipped and ``steer_limited`` set.
     """
     if kind not in MANOEUVRES:
-        raise InputError(
-            "--manoeuvre", "manoeuvre", f"must be one of {', '.join(MANOEUVRES)}, got {kind!r}"
-        )
+        raise ParameterError("manoeuvre", f"must be one of {', '.join(MANOEUVRES)}, got {kind!r}")
     check_steer_mode(v, steer_mode)
     speed = v.nominal_speed_mps if speed_mps is None else float(speed_mps)
     if not (math.isfinite(speed) and 0 < speed <= v.max_speed_mps):
-        raise InputError(
-            "--speed",
+        raise ParameterError(
             "speed",
             f"must be in (0, {v.max_speed_mps:g}] m/s for {v.name}, got {speed!r}",
         )
@@ -242,16 +235,15 @@ def make_manoeuvre(
     if amplitude_rad is not None and not (
         math.isfinite(amplitude_rad) and 0 < abs(amplitude_rad) <= limit
     ):
-        raise InputError(
-            "--amplitude",
+        raise ParameterError(
             "amplitude",
             f"must be nonzero with |amplitude| <= the steer limit {math.degrees(limit):.4g} deg, "
             f"got {math.degrees(amplitude_rad):.4g} deg",
         )
     if frequency_hz is not None and not (math.isfinite(frequency_hz) and 0 < frequency_hz <= 50):
-        raise InputError("--frequency", "frequency", f"must be in (0, 50] Hz, got {frequency_hz!r}")
+        raise ParameterError("frequency", f"must be in (0, 50] Hz, got {frequency_hz!r}")
     if kind == "step" and frequency_hz is not None:
-        raise InputError("--frequency", "frequency", "applies to sine and double_lane_change only")
+        raise ParameterError("frequency", "applies to sine and double_lane_change only")
     settle = settle_time_s(v, speed)
 
     lane_offset = None
@@ -286,11 +278,10 @@ def make_manoeuvre(
             lane_offset = amp * unit_offset
     if duration_s is not None:
         if not (math.isfinite(duration_s) and duration_s > 0):
-            raise InputError("--duration", "duration", f"must be > 0 s, got {duration_s!r}")
+            raise ParameterError("duration", f"must be > 0 s, got {duration_s!r}")
         length = duration_s - start_s
         if length <= 0:
-            raise InputError(
-                "--duration",
+            raise ParameterError(
                 "duration",
                 f"must exceed the start time {start_s:g} s, got {duration_s}",
             )
@@ -672,8 +663,7 @@ def parse_models(text: str | None) -> tuple[str, ...] | None:
     names = tuple(s.strip() for s in text.split(",") if s.strip())
     bad = [n for n in names if n not in MODEL_KINDS]
     if not names or bad:
-        raise InputError(
-            "--models",
+        raise ParameterError(
             "models",
             f"must be a comma-separated list of {', '.join(MODEL_KINDS)}, got {text!r}",
         )
@@ -695,12 +685,12 @@ def compare(
     tolerance = tolerance or Tolerance()
     if sim_plant is None:
         if sim_kind not in PLANT_KINDS:
-            raise InputError(
-                "--sim", "sim", f"must be one of {', '.join(PLANT_KINDS)}, got {sim_kind!r}"
+            raise ParameterError(
+                "sim", f"must be one of {', '.join(PLANT_KINDS)}, got {sim_kind!r}"
             )
         if not model_available(sim_kind):
-            raise InputError(
-                "--sim", "sim", f"plant kind {sim_kind!r} is not available in this installation"
+            raise ParameterError(
+                "sim", f"plant kind {sim_kind!r} is not available in this installation"
             )
         sim_plant = make_plant(sim_kind, v, sim_physics_dt_s)
     if models is None:
@@ -709,8 +699,8 @@ def compare(
     else:
         missing = [k for k in models if not model_available(k)]
         if missing:
-            raise InputError(
-                "--models", "models", f"not available in this installation: {', '.join(missing)}"
+            raise ParameterError(
+                "models", f"not available in this installation: {', '.join(missing)}"
             )
         chosen, unavailable = list(models), ()
     if progress:
@@ -764,16 +754,14 @@ _LABELS = {
 
 def write_figures(out_dir: Path, c: Comparison) -> list[Path]:
     """Overlaid time histories (as the thesis's model-validation figures) and the paths."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     out_dir.mkdir(parents=True, exist_ok=True)
     m = c.manoeuvre
     runs = {f"{c.sim_kind} (sim)": c.sim, **c.traces}
     styles = ["k-", "C0--", "C1-.", "C2:", "C3--", "C4-."]
-    fig, axes = plt.subplots(3, 2, figsize=(11, 9.5), sharex=False)
+    fig = Figure(figsize=(11, 9.5))
+    axes = fig.subplots(3, 2, sharex=False)
     ax_steer = axes[0, 0]
     t = c.sim.time_s
     ax_steer.plot(t, np.degrees(m.commands(t)[:, 0]), "C7-", lw=1, label="front command")
@@ -813,9 +801,9 @@ def write_figures(out_dir: Path, c: Comparison) -> list[Path]:
     fig.tight_layout()
     path = out_dir / "response.png"
     fig.savefig(path, dpi=90)
-    plt.close(fig)
 
-    fig, axes = plt.subplots(2, 2, figsize=(11, 6.5))
+    fig = Figure(figsize=(11, 6.5))
+    axes = fig.subplots(2, 2)
     for ax, output in zip(axes.flat, _LABELS, strict=True):
         for (name, tr), style in zip(c.traces.items(), styles[1:], strict=False):
             if output == "roll_rad" and not tr.has_roll:
@@ -830,7 +818,6 @@ def write_figures(out_dir: Path, c: Comparison) -> list[Path]:
     fig.tight_layout()
     err_path = out_dir / "errors.png"
     fig.savefig(err_path, dpi=90)
-    plt.close(fig)
     return [path, err_path]
 
 

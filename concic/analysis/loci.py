@@ -23,14 +23,14 @@ from pathlib import Path
 import numpy as np
 
 from concic.analysis.characterize import (
-    _TF_OUTPUTS,
-    _tf_entry,
+    TF_OUTPUTS,
     check_layout,
     steer_inputs,
+    tf_entry,
     velocity_constant_per_s,
     yaw_eigenvalue_per_s,
 )
-from concic.core.errors import InputError
+from concic.core.errors import ParameterError
 from concic.core.units import GRAVITY_MPS2
 from concic.dynamics.linear import INPUTS_2, linear2, linear3
 from concic.vehicles import Vehicle
@@ -40,7 +40,7 @@ MAX_SPEED_POINTS = 2000
 _SPEEDS_RE = re.compile(r"^\s*([^:]+):([^:]+):([^:]+)\s*$")
 
 
-def parse_speeds(spec: str, flag: str = "--speeds") -> np.ndarray:
+def parse_speeds(spec: str, parameter: str = "speeds") -> np.ndarray:
     """START:STOP:N -> N speeds from START to STOP inclusive, 0 < START < STOP, 2 <= N."""
     allowed = (
         f"must be START:STOP:N with 0 < START < STOP (m/s) and an integer "
@@ -48,16 +48,16 @@ def parse_speeds(spec: str, flag: str = "--speeds") -> np.ndarray:
     )
     match = _SPEEDS_RE.match(spec or "")
     if not match:
-        raise InputError(flag, "speeds", allowed)
+        raise ParameterError(parameter, allowed)
     try:
         start, stop = float(match[1]), float(match[2])
         n = int(match[3])
     except ValueError:
-        raise InputError(flag, "speeds", allowed) from None
+        raise ParameterError(parameter, allowed) from None
     if not (math.isfinite(start) and math.isfinite(stop) and 0 < start < stop):
-        raise InputError(flag, "speeds", allowed)
+        raise ParameterError(parameter, allowed)
     if not 2 <= n <= MAX_SPEED_POINTS:
-        raise InputError(flag, "speeds", allowed)
+        raise ParameterError(parameter, allowed)
     return np.linspace(start, stop, n)
 
 
@@ -92,10 +92,10 @@ def pole_zero_loci(v: Vehicle, speeds_mps: np.ndarray) -> list[PairLocus]:
         mats = [builder(v, float(s)) for s in speeds_mps]
         for inp in steer_inputs(v):
             col = INPUTS_2.index(inp)
-            for out_name, idx in _TF_OUTPUTS.items():
+            for out_name, idx in TF_OUTPUTS.items():
                 if idx >= mats[0][0].shape[0]:
                     continue
-                entries = [_tf_entry(a, b[:, col], idx) for a, b in mats]
+                entries = [tf_entry(a, b[:, col], idx) for a, b in mats]
                 loci.append(
                     PairLocus(
                         model=model,
@@ -201,7 +201,7 @@ def roll_cancellation(v: Vehicle, speed_mps: float) -> dict[str, dict[str, float
         col = INPUTS_2.index(inp)
         per: dict[str, float] = {}
         for out_name in ("lateral_speed_mps", "yaw_rate_radps"):
-            e = _tf_entry(a3, b3[:, col], _TF_OUTPUTS[out_name])
+            e = tf_entry(a3, b3[:, col], TF_OUTPUTS[out_name])
             poles, zeros = _complex(e["poles"]), _complex(e["zeros"])
             pole = poles[np.argmin(np.abs(poles - f_root))]
             per[out_name] = (
@@ -245,11 +245,10 @@ def write_csv(out_dir: Path, pz: list[PairLocus], eig: EigenLoci) -> list[Path]:
 
 def write_figures(out_dir: Path, v: Vehicle, pz: list[PairLocus], eig: EigenLoci) -> list[Path]:
     """PNG figures: one pole-zero figure per pair (2-DOF | 3-DOF), one eigenvalue figure."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib import colormaps
+    from matplotlib.cm import ScalarMappable
     from matplotlib.colors import Normalize
+    from matplotlib.figure import Figure
 
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
@@ -259,19 +258,18 @@ def write_figures(out_dir: Path, v: Vehicle, pz: list[PairLocus], eig: EigenLoci
     for locus in pz:
         by_pair.setdefault((locus.input, locus.output), {})[locus.model] = locus
     for (inp, out_name), models in by_pair.items():
-        fig, axes = plt.subplots(
+        fig = Figure(figsize=(5.5 * len(models) + 1.0, 4.5), layout="constrained")
+        axes = fig.subplots(
             1,
             len(models),
-            figsize=(5.5 * len(models) + 1.0, 4.5),
             squeeze=False,
             sharex=True,
             sharey=True,
-            layout="constrained",
         )
         for ax, model in zip(axes[0], ("2dof", "3dof")[-len(models) :], strict=True):
             locus = models[model]
             for s, poles, zeros in zip(locus.speeds_mps, locus.poles, locus.zeros, strict=True):
-                c = plt.cm.viridis(norm(s))
+                c = colormaps["viridis"](norm(s))
                 ax.scatter(poles.real, poles.imag, marker="x", s=18, color=c)
                 ax.scatter(zeros.real, zeros.imag, marker="o", s=18, facecolors="none", color=c)
             ax.axvline(0, color="0.6", lw=0.8)
@@ -279,15 +277,15 @@ def write_figures(out_dir: Path, v: Vehicle, pz: list[PairLocus], eig: EigenLoci
             ax.set_title(f"{model.upper()}: {inp} -> {out_name}")
             ax.set_xlabel("real [1/s]")
             ax.set_ylabel("imag [rad/s]")
-        sm = plt.cm.ScalarMappable(norm=norm, cmap="viridis")
+        sm = ScalarMappable(norm=norm, cmap="viridis")
         fig.colorbar(sm, ax=axes[0].tolist(), label="speed [m/s]  (x pole, o zero)")
         fig.suptitle(f"{v.name}: pole-zero loci (thesis figs 5.1-5.4)")
         path = out_dir / f"pz_{inp.removesuffix('_rad')}_{out_name}.png"
         fig.savefig(path, dpi=90)
-        plt.close(fig)
         paths.append(path)
 
-    fig, (ax_c, ax_r) = plt.subplots(1, 2, figsize=(12, 4.5), layout="constrained")
+    fig = Figure(figsize=(12, 4.5), layout="constrained")
+    ax_c, ax_r = fig.subplots(1, 2)
     for arr, marker, label in ((eig.eig_2dof, "x", "2-DOF"), (eig.eig_3dof, "+", "3-DOF")):
         for k in range(arr.shape[1]):
             ax_c.scatter(
@@ -322,6 +320,5 @@ def write_figures(out_dir: Path, v: Vehicle, pz: list[PairLocus], eig: EigenLoci
     fig.suptitle(f"{v.name} ({v.steer_class})")
     path = out_dir / "eigen_loci.png"
     fig.savefig(path, dpi=90)
-    plt.close(fig)
     paths.append(path)
     return paths

@@ -58,7 +58,7 @@ from typing import Any
 import numpy as np
 
 from concic.analysis.characterize import check_layout, check_speed
-from concic.core.errors import InputError, SimulationError
+from concic.core.errors import InputError, ParameterError, SimulationError
 from concic.core.units import GRAVITY_MPS2
 from concic.dynamics.linear import STATES_6DOF, SteerMode, steer_map
 from concic.vehicles import Layout, Vehicle
@@ -270,19 +270,16 @@ class SensitivityStudy:
 def check_study_inputs(
     v: Vehicle, perturb: float, horizon_s: float, step_deg: float, steer_mode: SteerMode | str
 ) -> SteerMode:
-    """Refuse out-of-range study settings with one line naming the flag."""
+    """Refuse out-of-range study settings with one line naming the parameter."""
     if not (math.isfinite(perturb) and 0.0 < perturb <= 1.0):
-        raise InputError(
-            "--perturb", "perturb", f"must be > 0 and <= 1 (a fraction), got {perturb!r}"
-        )
+        raise ParameterError("perturb", f"must be > 0 and <= 1 (a fraction), got {perturb!r}")
     if not (math.isfinite(horizon_s) and 0.0 < horizon_s <= MAX_HORIZON_S):
-        raise InputError(
-            "--horizon", "horizon", f"must be > 0 and <= {MAX_HORIZON_S:g} s, got {horizon_s!r}"
+        raise ParameterError(
+            "horizon", f"must be > 0 and <= {MAX_HORIZON_S:g} s, got {horizon_s!r}"
         )
     max_deg = math.degrees(v.max_steer_rad)
     if not (math.isfinite(step_deg) and 0.0 < step_deg <= max_deg):
-        raise InputError(
-            "--step-deg",
+        raise ParameterError(
             "step_deg",
             f"must be > 0 and <= the steer limit {max_deg:.4g} deg of {v.name}, got {step_deg!r}",
         )
@@ -292,8 +289,7 @@ def check_study_inputs(
         else []
     )
     if steer_mode not in {str(m) for m in allowed}:
-        raise InputError(
-            "--steer-mode",
+        raise ParameterError(
             "steer_mode",
             f"must be one of {', '.join(allowed)} for {v.name}, got {steer_mode!r}",
         )
@@ -318,10 +314,10 @@ def run_study(
         v, perturb, horizon_s, step_deg, default_steer_mode(v) if steer_mode is None else steer_mode
     )
     if not v.steer_lag_s > 0.0:
-        raise InputError(
-            "--vehicle",
-            "steer_lag_s",
+        raise ParameterError(
+            "vehicle",
             f"must be > 0 s for the sixth-order model (6.24), got {v.steer_lag_s!r} for {v.name}",
+            field="steer_lag_s",
         )
     step_rad = math.radians(step_deg)
     alpha = nominal_parameters(v, speed_mps)
@@ -450,10 +446,7 @@ def write_figures(study: SensitivityStudy, out_dir) -> list:
     and one per parameter vector (L2 measures: figs 6.7, 6.12, 6.17 style)."""
     from pathlib import Path
 
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -463,7 +456,8 @@ def write_figures(study: SensitivityStudy, out_dir) -> list:
     paths = []
     pct = f"+{100 * study.perturb:g} %"
     for j, name in enumerate(PARAMETER_NAMES):
-        fig, axes = plt.subplots(1, 3, figsize=(12, 3.4), layout="constrained")
+        fig = Figure(figsize=(12, 3.4), layout="constrained")
+        axes = fig.subplots(1, 3)
         for ax, state in zip(axes, RANKED_STATES, strict=True):
             i = _STATE_INDEX[state]
             ax.plot(t, study.nominal[:, i], "k-", label="nominal")
@@ -477,11 +471,11 @@ def write_figures(study: SensitivityStudy, out_dir) -> list:
         )
         path = out_dir / f"param_{name}.png"
         fig.savefig(path, dpi=80)
-        plt.close(fig)
         paths.append(path)
     for vec, members in VECTORS.items():
         meas = study.l2_measure(vec)
-        fig, axes = plt.subplots(1, 3, figsize=(12, 3.4), layout="constrained")
+        fig = Figure(figsize=(12, 3.4), layout="constrained")
+        axes = fig.subplots(1, 3)
         for ax, state in zip(axes, RANKED_STATES, strict=True):
             ax.plot(t, meas[:, _STATE_INDEX[state]], "C0-")
             ax.set_title(f"I_L2 of {state}")
@@ -489,7 +483,6 @@ def write_figures(study: SensitivityStudy, out_dir) -> list:
         fig.suptitle(f"{study.vehicle.name}: L2 sensitivity measure (6.16) of {vec} {members}")
         path = out_dir / f"l2_{vec}.png"
         fig.savefig(path, dpi=80)
-        plt.close(fig)
         paths.append(path)
     return paths
 
@@ -668,13 +661,13 @@ def run_closed_loop_study(
     from concic.run.scenario import Scenario, load_scenario
 
     if not (math.isfinite(perturb) and 0.0 < perturb < 1.0):
-        raise InputError(
-            "--perturb", "perturb", f"must be > 0 and < 1 with --scenario, got {perturb!r}"
+        raise ParameterError(
+            "perturb", f"must be > 0 and < 1 for a closed-loop study, got {perturb!r}"
         )
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario, overrides)
     elif overrides:
-        raise InputError("--set", "set", "apply overrides when loading the scenario file")
+        raise ParameterError("set", "apply overrides when loading the scenario file")
     names = tuple(CLOSED_LOOP_PARAMETERS) if parameters is None else tuple(parameters)
     for name in names:
         if name not in CLOSED_LOOP_PARAMETERS:
@@ -743,15 +736,13 @@ def write_closed_loop_figure(study: ClosedLoopStudy, out_dir) -> list:
     """Bars of the relative metric change per parameter, + and - perturbation."""
     from pathlib import Path
 
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     x = np.arange(len(study.parameters))
-    fig, axes = plt.subplots(1, len(CLOSED_LOOP_METRICS), figsize=(12, 3.8), layout="constrained")
+    fig = Figure(figsize=(12, 3.8), layout="constrained")
+    axes = fig.subplots(1, len(CLOSED_LOOP_METRICS))
     pct = 100 * study.perturb
     for ax, metric in zip(axes, CLOSED_LOOP_METRICS, strict=True):
         rel = 100 * study.relative_change(metric)
@@ -768,5 +759,4 @@ def write_closed_loop_figure(study: ClosedLoopStudy, out_dir) -> list:
     )
     path = out_dir / "closed_loop_sensitivity.png"
     fig.savefig(path, dpi=80)
-    plt.close(fig)
     return [path]

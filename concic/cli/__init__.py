@@ -13,7 +13,7 @@ import os
 import sys
 
 from concic import __version__
-from concic.core.errors import InputError, SimulationError
+from concic.core.errors import InputError, ParameterError, SimulationError
 
 COMMAND_MODULES = (
     "concic.cli.commands.vehicles",
@@ -40,6 +40,17 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def as_flag_error(err: InputError) -> InputError:
+    """A library's ParameterError shown under the flag that fed the parameter.
+
+    Every command names its flags after the library parameter they fill (``--step-deg`` fills
+    ``step_deg``), so the mapping is the spelling.
+    """
+    if isinstance(err, ParameterError):
+        return InputError("--" + err.parameter.replace("_", "-"), err.field, err.message)
+    return err
+
+
 def main(argv: list[str] | None = None) -> int:
     # concic's matrices are at most a few dozen wide: OpenBLAS worker threads only burn CPU
     # (about 0.13 s a run) and compete with rerun's writer for the second core. Set before
@@ -50,7 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.handler(args) or 0)
     except InputError as err:
-        print(f"concic: error: {err}", file=sys.stderr)
+        print(f"concic: error: {as_flag_error(err)}", file=sys.stderr)
         return 2
     except SimulationError as err:
         print(f"concic: {err}", file=sys.stderr)

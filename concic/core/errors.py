@@ -23,3 +23,16 @@ class SimulationError(RuntimeError):
         self.time_s = time_s
         self.reason = reason
         super().__init__(f"simulation diverged at t = {time_s:.4f} s: {reason}")
+
+
+class ParameterError(InputError):
+    """A bad argument to a library function, named by the parameter that carried it.
+
+    Library code knows its parameters, not the command line: the CLI shows the error under
+    the flag that fed the parameter (``--step-deg`` for ``step_deg``), with the same field and
+    message, so a notebook user and a shell user each read the name they typed.
+    """
+
+    def __init__(self, parameter: str, message: str, field: str | None = None) -> None:
+        self.parameter = parameter
+        super().__init__(parameter, field or parameter, message)

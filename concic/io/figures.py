@@ -13,13 +13,12 @@ from typing import Any
 import numpy as np
 
 
-def _figure(title: str, ylabel: str):
-    import matplotlib
+def time_figure(title: str, ylabel: str):
+    """A figure with one time axis, titled and labelled (not attached to pyplot)."""
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6.4, 3.6), dpi=110)
+    fig = Figure(figsize=(6.4, 3.6), dpi=110)
+    ax = fig.subplots()
     ax.set_title(title)
     ax.set_xlabel("time (s)")
     ax.set_ylabel(ylabel)
@@ -32,18 +31,16 @@ def _legend(ax: Any) -> None:
         ax.legend(loc="best")
 
 
-def _save(fig: Any, path: Path) -> Path:
-    import matplotlib.pyplot as plt
-
+def save_figure(fig: Any, path: Path) -> Path:
+    """Lay out and write ``fig`` to ``path``; returns the path."""
     fig.tight_layout()
     fig.savefig(path)
-    plt.close(fig)
     return path
 
 
 def write_figures(result: Any, run_dir: Path) -> list[Path]:
     """Write the run's figures into ``run_dir``; returns their paths."""
-    return [_save(fig, run_dir / name) for name, fig in build_figures(result).items()]
+    return [save_figure(fig, run_dir / name) for name, fig in build_figures(result).items()]
 
 
 def _along_path_m(result: Any) -> np.ndarray:
@@ -73,20 +70,20 @@ def build_figures(result: Any) -> dict[str, Any]:
     label = f"{result.scenario.controller.name} on {result.scenario.plant}"
     out: dict[str, Any] = {}
 
-    fig, ax = _figure(f"Offset e_d ({result.scenario.name})", "offset e_d (m)")
+    fig, ax = time_figure(f"Offset e_d ({result.scenario.name})", "offset e_d (m)")
     ax.plot(t, result.offset_m, label=label)
     ax.axhline(0.0, color="k", lw=0.6)
     _legend(ax)
     out["offset.png"] = fig
 
-    fig, ax = _figure("Orientation error e_theta", "e_theta (rad)")
+    fig, ax = time_figure("Orientation error e_theta", "e_theta (rad)")
     ax.plot(t, result.heading_error_rad, label=label)
     ax.axhline(0.0, color="k", lw=0.6)
     _legend(ax)
     out["orientation_error.png"] = fig
 
     if result.scenario.vehicle.layout is Layout.DIFFDRIVE:
-        fig, ax = _figure("Drive wheel speeds", "wheel speed (rad/s)")
+        fig, ax = time_figure("Drive wheel speeds", "wheel speed (rad/s)")
         tc = result.control_time_s
         for j, side in enumerate(("left", "right")):
             name = f"wheel_speed_radps/drive_{side}"
@@ -98,7 +95,7 @@ def build_figures(result: Any) -> dict[str, Any]:
         _legend(ax)
         out["wheel_speeds.png"] = fig
     else:
-        fig, ax = _figure("Steering angle", "steering angle (rad)")
+        fig, ax = time_figure("Steering angle", "steering angle (rad)")
         for name, style in (("front_steer_rad", "-"), ("rear_steer_rad", "--")):
             if name in result.signal_names:
                 values = result.signal(name)
@@ -108,18 +105,17 @@ def build_figures(result: Any) -> dict[str, Any]:
         _legend(ax)
         out["steering.png"] = fig
 
-    fig, ax = _figure("Forward speed", "speed (m/s)")
+    fig, ax = time_figure("Forward speed", "speed (m/s)")
     ax.plot(t, result.signal("forward_speed_mps"), label="actual")
     ax.plot(t, result.speed_cmd_mps, "--", label="command")
     ax.step(result.control_time_s, result.speed_ref_mps, ":", where="post", label="reference")
     _legend(ax)
     out["speed.png"] = fig
 
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
-    fig, (ax, ax_s) = plt.subplots(
-        2, 1, figsize=(6.0, 8.0), dpi=110, gridspec_kw={"height_ratios": (3, 1)}
-    )
+    fig = Figure(figsize=(6.0, 8.0), dpi=110)
+    ax, ax_s = fig.subplots(2, 1, gridspec_kw={"height_ratios": (3, 1)})
     ax.plot(result.path_xy[:, 0], result.path_xy[:, 1], "--", color="tab:blue", label="path")
     ax.plot(result.signal("x_m"), result.signal("y_m"), color="tab:red", label="trace (CG)")
     ax.plot(result.signal("x_m")[:1], result.signal("y_m")[:1], "o", color="tab:red")
@@ -139,7 +135,7 @@ def build_figures(result: Any) -> dict[str, Any]:
     return out
 
 
-_STYLES = ("-", ":", "--", "-.")
+LINE_STYLES = ("-", ":", "--", "-.")
 
 
 def write_comparison(summaries: list[dict[str, Any]], out_dir: Path) -> list[Path]:
@@ -148,7 +144,7 @@ def write_comparison(summaries: list[dict[str, Any]], out_dir: Path) -> list[Pat
 
     Each run's series are read back from its ``run.rrd``; runs without one are skipped.
     """
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     from concic.io.recording import read_series
 
@@ -172,26 +168,33 @@ def write_comparison(summaries: list[dict[str, Any]], out_dir: Path) -> list[Pat
         ("steering.png", "Steering angle", "steering angle (rad)", ("steering/front_rad",)),
     )
     for file_name, title, ylabel, keys in panels:
-        fig, ax = _figure(title, ylabel)
+        fig, ax = time_figure(title, ylabel)
         for i, (label, series) in enumerate(runs):
             for key in keys:
                 if key in series:
                     t, values = series[key]
-                    ax.plot(t, values, _STYLES[i % len(_STYLES)], label=label)
+                    ax.plot(t, values, LINE_STYLES[i % len(LINE_STYLES)], label=label)
             rear = series.get("steering/rear_rad")
             if file_name == "steering.png" and rear is not None and np.any(rear[1] != 0.0):
-                ax.plot(rear[0], rear[1], _STYLES[i % len(_STYLES)], lw=0.8, label=f"{label} rear")
+                ax.plot(
+                    rear[0],
+                    rear[1],
+                    LINE_STYLES[i % len(LINE_STYLES)],
+                    lw=0.8,
+                    label=f"{label} rear",
+                )
         ax.axhline(0.0, color="k", lw=0.6)
         _legend(ax)
-        out.append(_save(fig, out_dir / file_name))
+        out.append(save_figure(fig, out_dir / file_name))
 
-    fig, ax = plt.subplots(figsize=(6.0, 6.0), dpi=110)
+    fig = Figure(figsize=(6.0, 6.0), dpi=110)
+    ax = fig.subplots()
     for i, (label, series) in enumerate(runs):
         if "body/pose/x_m" in series:
             ax.plot(
                 series["body/pose/x_m"][1],
                 series["body/pose/y_m"][1],
-                _STYLES[i % len(_STYLES)],
+                LINE_STYLES[i % len(LINE_STYLES)],
                 label=label,
             )
     ax.set_aspect("equal", adjustable="datalim")
@@ -200,5 +203,5 @@ def write_comparison(summaries: list[dict[str, Any]], out_dir: Path) -> list[Pat
     ax.set_title("Traces (CG)")
     ax.grid(True, alpha=0.3)
     _legend(ax)
-    out.append(_save(fig, out_dir / "trajectory.png"))
+    out.append(save_figure(fig, out_dir / "trajectory.png"))
     return out

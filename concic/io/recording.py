@@ -12,8 +12,8 @@ and blueprint ~7 ms; ``send_columns`` ~11 ms, mostly rerun generating a row id
 per row; filling the blocks ~6 ms; 3D frames ~5 ms) and 45-60 ms in rerun's
 file-writer thread, which LZ4-compresses and writes every byte (lz4_flex alone
 ~27 ms: float64 samples do not compress, but are compressed anyway). The
-columns are therefore built straight as arrow arrays (``_scalar_rows``,
-``_vectors``), equal to what rerun's ``Scalars.columns``/``Transform3D.columns``
+columns are therefore built straight as arrow arrays (``scalar_rows``,
+``vector_rows``), equal to what rerun's ``Scalars.columns``/``Transform3D.columns``
 build but without their per-call copies and Python offset arithmetic (which
 cost as much as the send itself), and each entity holds every channel of its
 group so the per-row overhead (row id, time, offset) is paid once per group.
@@ -172,7 +172,7 @@ def geometry_from_mujoco(model, vehicle) -> VehicleGeometry | None:
     )
 
 
-def _scalar_rows(descriptor, block: np.ndarray, offsets_cache: dict) -> _ListColumn:
+def scalar_rows(descriptor, block: np.ndarray, offsets_cache: dict) -> _ListColumn:
     """A component column of one list of ``block.shape[1]`` scalars per row.
 
     Built straight as an arrow list array over the block's memory: rerun's
@@ -191,7 +191,7 @@ def _scalar_rows(descriptor, block: np.ndarray, offsets_cache: dict) -> _ListCol
     return _ListColumn(descriptor, pa.ListArray.from_arrays(offsets, values))
 
 
-def _vectors(descriptor, values: np.ndarray) -> _ListColumn:
+def vector_rows(descriptor, values: np.ndarray) -> _ListColumn:
     """One fixed-size float32 vector per row (translations, quaternions, positions), the
     arrow type rerun's ``Transform3D.columns`` / ``Points3D.columns`` build, without their
     per-call conversions."""
@@ -339,7 +339,7 @@ class RunRecorder:
             for j, column in enumerate(columns):
                 block[:, j] = column
             self.rec.send_columns(
-                path, indexes=[index], columns=[_scalar_rows(descriptor, block, self._offset_cache)]
+                path, indexes=[index], columns=[scalar_rows(descriptor, block, self._offset_cache)]
             )
 
     def send_frames(self, times_s: np.ndarray, signals: np.ndarray, names: Sequence[str]) -> None:
@@ -369,8 +369,8 @@ class RunRecorder:
                 entity,
                 indexes=index,
                 columns=[
-                    _vectors(tf.descriptor_translation(), translation),
-                    _vectors(tf.descriptor_quaternion(), quaternion),
+                    vector_rows(tf.descriptor_translation(), translation),
+                    vector_rows(tf.descriptor_quaternion(), quaternion),
                 ],
             )
 
@@ -380,7 +380,9 @@ class RunRecorder:
         # a new array, not an edit: rerun may still be encoding what it was handed
         trace = translation + np.array([0.0, 0.0, 0.004])  # just above the path line
         self.rec.send_columns(
-            "world/trace", indexes=index, columns=[_vectors(points.descriptor_positions(), trace)]
+            "world/trace",
+            indexes=index,
+            columns=[vector_rows(points.descriptor_positions(), trace)],
         )
         geo = self.geometry
         assert geo is not None

@@ -13,15 +13,16 @@ from typing import Any
 
 import numpy as np
 
+from concic.controllers.speed import (
+    SPEED_REF_MAX_JERK_MPS3,
+    RateLimiter,
+    curvature_speed_limit,
+)
 from concic.core.errors import SimulationError
 from concic.core.types import Observation, PathErrors, SteerCommand, WheelSpeedCommand
 from concic.run.scenario import Scenario, SpeedSpec
 
 # --- speed reference -----------------------------------------------------------------
-
-
-# jerk bound of the curvature speed reference's S-curve: see SpeedReference
-SPEED_REF_MAX_JERK_MPS3 = 0.1
 
 
 class SpeedReference:
@@ -56,8 +57,6 @@ class SpeedReference:
         control_dt_s: float,
         max_jerk_mps3: float = SPEED_REF_MAX_JERK_MPS3,
     ) -> None:
-        from concic.controllers.speed import RateLimiter
-
         self.spec = spec
         self.path = path
         self.dt = control_dt_s
@@ -76,8 +75,6 @@ class SpeedReference:
         self._limiter.reset(speed_mps)
 
     def target(self, t_s: float, s_m: float) -> float:
-        from concic.controllers.speed import curvature_speed_limit
-
         spec = self.spec
         if spec.mode == "constant":
             return spec.speed_mps

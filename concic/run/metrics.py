@@ -9,12 +9,12 @@ import numpy as np
 from concic.io.provenance import git_revision
 
 if TYPE_CHECKING:
-    from concic.run.runner import RunResult
+    from concic.run.result import RunResult
 
 SETTLE_BAND_M = 0.02
 
 
-def _travelled(s: np.ndarray, path: Any) -> float:
+def travelled_m(s: np.ndarray, path: Any) -> float:
     """Arc length progressed, counting laps of a closed path."""
     if len(s) < 2:
         return 0.0

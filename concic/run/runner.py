@@ -24,7 +24,6 @@ import shutil
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -35,90 +34,15 @@ from concic.core.types import Observation, SteerCommand, signal_names, state_to_
 from concic.io.provenance import git_revision
 from concic.paths.projection import project_rows
 from concic.run.inputs import ErrorSensor, ScenarioController, SpeedReference, disturbance_at
-from concic.run.metrics import _travelled, summarize
+from concic.run.metrics import summarize, travelled_m
+from concic.run.result import RunResult
 from concic.run.scenario import Scenario, build_path, load_scenario
 from concic.run.series import series_columns
 
-STATUSES = ("completed", "left_path", "diverged", "interrupted")
 # simulated seconds between recording flushes: each send_columns call has a fixed cost, so
 # fewer, larger blocks are cheaper; Ctrl-C and failures still flush everything, only a hard
 # kill loses up to this much of the recording
 FLUSH_EVERY_S = 15.0
-
-
-# --- result ------------------------------------------------------------------------------
-
-
-@dataclass
-class RunResult:
-    """One run as arrays. Physics-rate arrays have one row per physics step, row 0 at t = 0.
-
-    ``signals`` columns are ``signal_names`` (the plant's buffer layout);
-    ``offset_m`` etc. are the true errors at physics rate; ``control_*`` are
-    at control rate (commands and what the controller measured).
-    """
-
-    scenario: Scenario
-    status: str
-    reason: str
-    end_time_s: float
-    time_s: np.ndarray
-    signals: np.ndarray
-    signal_names: tuple[str, ...]
-    wheel_names: tuple[str, ...]
-    s_m: np.ndarray
-    offset_m: np.ndarray
-    heading_error_rad: np.ndarray
-    curvature_per_m: np.ndarray
-    front_steer_cmd_rad: np.ndarray  # held command at physics rate (zero-order hold)
-    rear_steer_cmd_rad: np.ndarray
-    speed_cmd_mps: np.ndarray
-    control_time_s: np.ndarray
-    measured_offset_m: np.ndarray
-    measured_heading_error_rad: np.ndarray
-    speed_ref_mps: np.ndarray
-    wheel_speed_cmd_radps: np.ndarray  # (n_control, 2) left, right; NaN for steered layouts
-    path_xy: np.ndarray
-    path_length_m: float
-    path_closed: bool
-    travelled_m: float
-    wall_time_s: float
-    steps_per_control: int = 1  # physics steps per control step (the plant's)
-    summary: dict[str, Any] = field(default_factory=dict)
-    run_dir: Path | None = None
-
-    def signal(self, name: str) -> np.ndarray:
-        return self.signals[:, self.signal_names.index(name)]
-
-    def series(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-        """What the recording holds under ``series/``: ``{entity: (time_s, values)}``."""
-        m = len(self.control_time_s)
-        n_sub = self.steps_per_control
-        at_control = np.arange(m) * n_sub  # the physics row of each control instant
-        held = np.minimum(at_control + 1, len(self.time_s) - 1)  # first row of each hold
-        return series_columns(
-            self.time_s,
-            self.control_time_s,
-            self.signals,
-            self.signal_names,
-            errors=(self.offset_m, self.heading_error_rad),
-            control=(
-                self.measured_offset_m,
-                self.measured_heading_error_rad,
-                self.speed_ref_mps,
-                self.front_steer_cmd_rad[held],
-                self.rear_steer_cmd_rad[held],
-                self.speed_cmd_mps[held],
-                self.s_m[at_control],
-                self.curvature_per_m[at_control],
-            ),
-            wheel_commands=self.wheel_speed_cmd_radps if self._wheel_commanded() else None,
-        )
-
-    def _wheel_commanded(self) -> bool:
-        from concic.vehicles import Layout
-
-        return self.scenario.vehicle.layout is Layout.DIFFDRIVE
 
 
 # --- the loop ---------------------------------------------------------------------------
@@ -406,7 +330,7 @@ def simulate(
     buf.fill_errors(path, buf.rows)
     flush()
     n, m = buf.rows, buf.ctrl
-    travelled = _travelled(buf.errors[:n, 0], path)
+    travelled = travelled_m(buf.errors[:n, 0], path)
     result = RunResult(
         scenario=scenario,
         status=status,

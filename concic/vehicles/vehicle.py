@@ -17,7 +17,7 @@ from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
-from concic.core.errors import InputError
+from concic.core.errors import InputError, ParameterError
 from concic.core.units import GRAVITY_MPS2
 
 
@@ -521,7 +521,7 @@ def resolve_vehicle(spec: str, overrides: Mapping[str, Any] | None = None) -> Ve
     else:
         presets = ", ".join(PRESETS)
         message = f"unknown preset or file {spec!r}; presets: {presets}"
-        raise InputError("--vehicle", "vehicle", message)
+        raise ParameterError("vehicle", message)
     if overrides:
         values = {f: getattr(vehicle, f) for f in _FIELD_TYPES}
         unknown = sorted(set(overrides) - set(_FIELD_TYPES))

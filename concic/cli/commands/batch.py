@@ -45,7 +45,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=_run)
 
 
-def _one(
+def run_one(
     path: str,
     controller: str | None,
     overrides: list[str],
@@ -106,7 +106,9 @@ def run_batch(
     # spawn, not fork: a forked child would inherit rerun's and MuJoCo's threads
     ctx = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
-        futures = [pool.submit(_one, p, c, list(overrides), plant, out, figures) for p, c in runs]
+        futures = [
+            pool.submit(run_one, p, c, list(overrides), plant, out, figures) for p, c in runs
+        ]
         results = []
         for (path, _), fut in zip(runs, futures, strict=True):
             try:
@@ -227,14 +229,14 @@ def wheel_speed_figure(runs: list[tuple[str, dict[str, tuple[Any, Any]]]]) -> An
     ``runs``: (label, series read back from the recording); runs without wheel-speed
     commands (steered vehicles) are left out. None when no run is a differential drive.
     """
-    from concic.io.figures import _STYLES, _figure
+    from concic.io.figures import LINE_STYLES, time_figure
 
     drives = [(label, s) for label, s in runs if all(k in s for k in WHEEL_COMMAND_KEYS)]
     if not drives:
         return None
-    fig, ax = _figure("Drive wheel speeds", "wheel speed (rad/s)")
+    fig, ax = time_figure("Drive wheel speeds", "wheel speed (rad/s)")
     for i, (label, series) in enumerate(drives):
-        style = _STYLES[i % len(_STYLES)]
+        style = LINE_STYLES[i % len(LINE_STYLES)]
         for side, colour, speed_key, cmd_key in zip(
             ("left", "right"), ("C0", "C1"), WHEEL_SPEED_KEYS, WHEEL_COMMAND_KEYS, strict=True
         ):
@@ -252,7 +254,7 @@ def wheel_speed_figure(runs: list[tuple[str, dict[str, tuple[Any, Any]]]]) -> An
 def write_wheel_speed_comparison(summaries: list[dict[str, Any]], out_dir: Path) -> Path | None:
     """``wheel_speeds.png`` beside the batch's other overlays when a run is a differential
     drive (read back from each run's ``run.rrd``, as ``write_comparison`` does)."""
-    from concic.io.figures import _save
+    from concic.io.figures import save_figure
     from concic.io.recording import read_series
 
     runs = []
@@ -264,7 +266,7 @@ def write_wheel_speed_comparison(summaries: list[dict[str, Any]], out_dir: Path)
     if fig is None:
         return None
     out_dir.mkdir(parents=True, exist_ok=True)
-    return _save(fig, out_dir / "wheel_speeds.png")
+    return save_figure(fig, out_dir / "wheel_speeds.png")
 
 
 def _controller_list(text: str | None) -> list[str] | None:
