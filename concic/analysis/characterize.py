@@ -105,6 +105,24 @@ def yaw_number(v: Vehicle) -> float:
     return v.mass_kg * _yaw_moment_stiffness(v) / (v.yaw_inertia_kgm2 * c_sum)
 
 
+# Section 5.4, observation 4 (fig. 5.9, after [55]): typical passenger-car tyres have
+# cornering coefficients "approximately between (5.7-11.5 N/N/rad; after conversion)".
+PASSENGER_CAR_CORNERING_COEFFICIENT_PER_RAD = (5.7, 11.5)
+
+
+def cornering_coefficients_per_rad(v: Vehicle) -> tuple[float, float]:
+    """(front, rear) cornering coefficient: axle cornering stiffness over the axle's static
+    load, W b / L at the front and W a / L at the rear (4.12)-(4.13) at a_u = 0), in N/N/rad.
+
+    Section 5.4 uses the typical range of this number to make the velocity constant (5.26)
+    specific for passenger cars.
+    """
+    wb = v.wheelbase_m
+    front = v.cornering_stiffness_front_n_per_rad / (v.weight_n * v.cg_to_rear_m / wb)
+    rear = v.cornering_stiffness_rear_n_per_rad / (v.weight_n * v.cg_to_front_m / wb)
+    return front, rear
+
+
 def _yaw_moment_stiffness(v: Vehicle) -> float:
     a, b = v.cg_to_front_m, v.cg_to_rear_m
     return (
