@@ -148,3 +148,42 @@ def test_front_and_rear_steer_responses_converge_with_speed():
         gaps.append(np.sqrt(np.trapezoid((front - rear) ** 2, t) / np.trapezoid(front**2, t)))
     assert np.all(np.diff(gaps) < 0)
     assert gaps[-1] < 0.15 * gaps[0]
+
+
+def _roll_zero(v, speed: float) -> complex:
+    """The upper complex zero of the 3-DOF yaw-rate response to front steer (python-control)."""
+    a_mat, b_mat = linear3(v, speed)
+    zeros = control.ss(a_mat, b_mat[:, [0]], [[0.0, 1.0, 0.0, 0.0]], 0.0).zeros()
+    return complex(zeros[np.argmax(zeros.imag)])
+
+
+def test_roll_poles_and_zeros_belong_to_the_roll_dynamics():
+    """Lines 1984-1986: the (roll) poles that are not on the real axis "are relatively
+    insensitive to the magnitude of the vehicle speed"; lines 1995-1999: the complex zeros
+    near them "are strong functions of the parameters of the roll dynamics, and are quite
+    insensitive to other parameters". On CONCIC III: from 0.5 to 5 m/s the roll pole pair's
+    natural frequency moves by under 10 % while the plane poles' scale (1/V) falls tenfold;
+    +20 % on C_f, C_r, a, b or M moves the zero pair by under 2 %, +20 % on K_phi or I_x by
+    more than 5 % (it follows F(s) (5.18): sqrt((K_phi - M_s g h) / I_x) moves 9 %)."""
+    v = PRESETS["concic3"]
+
+    def roll_pole(speed):
+        lam = np.linalg.eigvals(linear3(v, speed)[0])
+        return lam[np.argmax(lam.imag)]
+
+    assert abs(roll_pole(5.0)) == pytest.approx(abs(roll_pole(0.5)), rel=0.1)
+    plane = [np.max(np.abs(np.linalg.eigvals(linear2(v, s)[0]))) for s in (0.5, 5.0)]
+    assert plane[0] > 5.0 * plane[1]
+    z0 = _roll_zero(v, 1.0)
+    for field in (
+        "cornering_stiffness_front_n_per_rad",
+        "cornering_stiffness_rear_n_per_rad",
+        "cg_to_front_m",
+        "cg_to_rear_m",
+        "mass_kg",
+    ):
+        moved = _roll_zero(v.replace(**{field: 1.2 * getattr(v, field)}), 1.0)
+        assert abs(moved - z0) < 0.02 * abs(z0), field
+    for field in ("roll_stiffness_nm_per_rad", "roll_inertia_kgm2"):
+        moved = _roll_zero(v.replace(**{field: 1.2 * getattr(v, field)}), 1.0)
+        assert abs(moved - z0) > 0.05 * abs(z0), field

@@ -109,6 +109,7 @@ def test_steady_state_changes_are_the_closed_form_turn(mode):
         )
     assert mu["C_f"][OM] > 0.0 > mu["C_r"][OM]
     assert mu["a"][OM] < 0.0 and mu["b"][OM] < 0.0
+    assert mu["a"][VW] * mu["b"][VW] < 0.0  # "adverse effect on lateral velocity": opposite
     assert mu["V"][OM] == pytest.approx(omega, rel=0.01)  # Omega ~ V: +20 % speed, +20 % yaw
 
 
@@ -222,3 +223,21 @@ def test_counter_phase_reading_reorders_the_roll_and_speed_rankings():
     assert closed_form_log_sensitivity("V", "front")[2] / steady_turn(nominal_values(), STEP, 0.0)[
         2
     ] == pytest.approx(2.0, abs=0.01)
+
+
+@pytest.mark.parametrize("mode", ["counter", "front"])
+def test_cornering_stiffness_moves_the_roll_transient_more_than_the_yaw_rate(mode):
+    """Lines 2597-2599 (figs 6.8-6.9), CONTRADICTED: "the transient part of all state
+    variables are sensitive to the changes in C_f and C_r with Omega being the highest". In
+    proportion to each state's own size the roll rate changes most, the yaw rate least: the
+    yaw rate is mostly its steady, kinematic part (A_s V^2 = 2.7e-3, so a tyre can move it by
+    about M V^2 b / (L^2 C_f) = 2.8 % per unit log, closed form), while the roll rate is a pure
+    transient driven by the lateral acceleration the tyres build up."""
+    eff = study(mode).relative_effect()
+    for name in ("C_f", "C_r"):
+        assert eff[J[name], P] > 2.0 * eff[J[name], OM], name
+    cf = V3.cornering_stiffness_front_n_per_rad
+    bound = V3.mass_kg * V3.cg_to_rear_m / (V3.wheelbase_m**2 * cf)
+    assert abs(closed_form_log_sensitivity("C_f", mode)[1]) / abs(
+        steady_turn(nominal_values(), *(STEP * steer_map(mode)[:, 0]))[1]
+    ) == pytest.approx(bound, rel=0.01)
