@@ -14,6 +14,7 @@ import pytest
 
 from concic.analysis.characterize import (
     PASSENGER_CAR_CORNERING_COEFFICIENT_PER_RAD,
+    characterize,
     cornering_coefficients_per_rad,
 )
 from concic.dynamics.linear import linear2, linear3
@@ -50,6 +51,9 @@ def test_cornering_coefficients_of_the_car_presets():
         20.0, abs=0.05
     )
     assert min(shipped) > PASSENGER_CAR_CORNERING_COEFFICIENT_PER_RAD[1]
+    # the number the ledger's command prints: concic characterize --vehicle car_us --json
+    report = characterize(PRESETS["car_us"], 20.0).to_dict()["cornering_coefficients_per_rad"]
+    assert (report["front"], report["rear"]) == cornering_coefficients_per_rad(PRESETS["car_us"])
 
 
 @pytest.mark.parametrize("name", ["car_us", "car_os", "concic3"])

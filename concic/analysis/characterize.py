@@ -378,6 +378,9 @@ class Characterisation:
             "roll_number": v.roll_number,
             "stability_factor_s2_per_m2": v.stability_factor_s2_per_m2,
             "steer_class": v.steer_class,
+            "cornering_coefficients_per_rad": dict(
+                zip(("front", "rear"), cornering_coefficients_per_rad(v), strict=True)
+            ),
         }
         if v.characteristic_speed_mps is not None:
             out["characteristic_speed_mps"] = v.characteristic_speed_mps
