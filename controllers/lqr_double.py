@@ -1,4 +1,7 @@
-"""Double-steering LQR (chapter 9): inputs delta_f and delta_r, each with its own weight.
+"""Double-steering LQR: inputs delta_f and delta_r, each with its own weight.
+
+Section 2.4 announces this design for the lost chapter 9 (an optimal controller with "the
+inputs (steering angles of the front and rear wheels)"); this is concic's own version.
 
 The design is ``lqr``'s on the error model with both steering columns of the
 2-DOF B (equations.md): minimise integral(x' Q x + r_f delta_f^2 + r_r

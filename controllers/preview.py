@@ -1,4 +1,6 @@
-"""Preview control (chapter 9): steer on the predicted future posture.
+"""Preview control: steer on the predicted future posture (announced in section 2.3 for the
+lost chapter 9, "a feedforward action ... by estimating the future posture"; the design and
+its results are lost, this law is concic's own).
 
 The vehicle's pose is predicted ``horizon_s`` = T ahead from its present motion
 (V_u, V_w and Omega held, so the CG moves on a circular arc), the predicted

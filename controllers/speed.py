@@ -1,4 +1,7 @@
-"""Curvature-based speed regulation (chapter 9's speed regulator; its text is lost).
+"""Curvature-based speed regulation (announced in sections 2.3-2.4 for the lost chapter 9).
+
+The surviving text only says the speed is adjusted "according to variations in the path
+curvature" for "sharper curved trajectories"; the law below is concic's own.
 
 The speed is held to what a lateral-acceleration bound allows on the
 previewed path:

@@ -28,11 +28,12 @@ from concic.run.scenario import Scenario, SpeedSpec
 class SpeedReference:
     """The speed the vehicle is asked to hold: constant, a profile, or curvature-limited.
 
-    Curvature regulation (the chapter 9 speed regulator, lost text; derived
-    in ``concic.controllers.speed``, the one implementation shared with the
-    ``speed_regulated`` controller): v_target = min(v_max, sqrt(a_lat,max /
-    |kappa|max)) with |kappa|max taken over the previewed stretch [s, s +
-    preview], clamped to v_min and rate-limited by the acceleration and
+    Curvature regulation (announced for the lost chapter 9 in sections 2.3-2.4: "the
+    necessary adjustments on the vehicle speed according to variations in the path
+    curvature"; concic's own derivation in ``concic.controllers.speed``, the one
+    implementation shared with the ``speed_regulated`` controller): v_target =
+    min(v_max, sqrt(a_lat,max / |kappa|max)) with |kappa|max taken over the
+    previewed stretch [s, s + preview], clamped to v_min and rate-limited by the acceleration and
     deceleration bounds and jerk-limited (an S-curve, ``RateLimiter`` with
     ``max_jerk_mps3``).
 
