@@ -218,3 +218,38 @@ def test_matched_gain_pair_nonlinear_law_equals_proportional_at_its_effective_ga
     assert settle["nl"] == pytest.approx(settle["prop"], rel=0.15)
     # ...while the proportional law at the thesis's equal g is the slow dotted line of fig 7.7
     assert lin["prop_g"][0] > 1.4 * lin["nl"][0] and lin["prop_g"][2] > 2.0 * settle["nl"]
+
+
+def test_dual_axle_steering_gains_little_on_a_straight_track():
+    """Lines 407-409 (section 1.2.3, citing [25]): "for straight line tracks, the performance
+    of the dual-axle vehicle exhibits very little improvement over single-axle vehicle and
+    their tracking errors are comparable". CONCIC III, the same weights (q_1 = q_2 = R = 1 per
+    steering input): the optimal cost from an initial offset and/or heading error (scipy's
+    Riccati solution on the error model, (7.22)-(7.25) with one or both steering columns) is
+    lower with two inputs, as it must be, but by under a fifth; the runs' RMS offsets on the
+    nonlinear model are within a quarter of each other. (On curves the gain is large:
+    tests/test_lqr.py::test_double_steering_reduces_rms_offset_on_a_curved_path.)"""
+    v = PRESETS["concic3"]
+    q = np.diag([1.0, 0.0, 0.0, 1.0])
+    for x0 in ([E0_M, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, TH0_RAD], [E0_M, 0.0, 0.0, TH0_RAD]):
+        cost = []
+        for double in (False, True):
+            model = tracking_model(v, SPEED_MPS, double_steer=double)
+            p = la.solve_continuous_are(model.a, model.b, q, np.eye(model.b.shape[1]))
+            cost.append(np.asarray(x0) @ p @ np.asarray(x0))
+        assert 0.8 * cost[0] < cost[1] < cost[0], x0
+    rms = {}
+    for name in ("lqr", "lqr_double"):
+        trace = simulate(
+            make_plant("nonlinear3", v, 0.002),
+            resolve_controller(name, {}),
+            LINE,
+            v,
+            duration_s=10.0,
+            control_dt_s=0.01,
+            speed_mps=SPEED_MPS,
+            initial_offset_m=E0_M,
+            initial_heading_error_rad=TH0_RAD,
+        )
+        rms[name] = float(np.sqrt(np.mean(trace.offset_m**2)))
+    assert rms["lqr_double"] == pytest.approx(rms["lqr"], rel=0.25)
