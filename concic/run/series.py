@@ -58,6 +58,15 @@ def series_columns(
     if wheel_commands is not None:  # differential drive steers by its wheel speeds
         out["steering/wheel_command/left_radps"] = (tc, wheel_commands[:, 0])
         out["steering/wheel_command/right_radps"] = (tc, wheel_commands[:, 1])
+    out.update(signal_series(t, signals, names))
+    return out
+
+
+def signal_series(
+    t: np.ndarray, signals: np.ndarray, names: Sequence[str]
+) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """The plant signals' series (the recording's ``body/``, ``speed/``, ``steering/``, ...)."""
+    out = {}
     for i, name in enumerate(names):
         # per-wheel channels are "<signal>/<wheel>": one entity per signal, a channel per wheel
         key = _SIGNAL_SERIES.get(name, f"tyres/{name}" if "/" in name else f"body/other/{name}")
