@@ -34,6 +34,7 @@ REGISTRY: dict[str, str] = {
     "lqr_lag": "concic.controllers.lqr:LagAwareLqrController",
     "lqr_double": "concic.controllers.lqr_double:DoubleSteerLqrController",
     "preview": "concic.controllers.preview:PreviewController",
+    "open_loop": "concic.controllers.open_loop:OpenLoopController",
 }
 """Registry name -> ``module:Class``."""
 

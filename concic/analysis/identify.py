@@ -411,23 +411,30 @@ def identify(
 # --- output ----------------------------------------------------------------------------
 
 
-def vehicle_file_data(ident: Identification, base: str | None, log_name: str) -> dict[str, Any]:
-    """The fitted vehicle as vehicle-file data: ``base`` and the fitted fields (or every field
-    when the starting vehicle is not a preset)."""
+def vehicle_file_data(
+    ident: Identification, base: str | Path | None, log_name: str
+) -> dict[str, Any]:
+    """The fitted vehicle as vehicle-file data: the starting vehicle's own description (a
+    preset as ``base = <preset>``, a vehicle file's fields as written) with the fitted
+    fields replaced."""
+    import tomllib
+
     v = ident.fitted
-    if base is not None:
-        data: dict[str, Any] = {"base": base}
-        for name in ident.fit:
-            data[name] = float(getattr(v, name))
+    if base is None:
+        data: dict[str, Any] = {k: val for k, val in v.to_dict().items() if k != "assumed"}
+    elif isinstance(base, Path):
+        with base.open("rb") as fh:
+            data = tomllib.load(fh)
     else:
-        data = {k: val for k, val in v.to_dict().items()}
+        data = {"base": base}
+    for name in ident.fit:
+        data[name] = float(getattr(v, name))
     data["name"] = f"{ident.vehicle.name}_fitted"
     data["note"] = f"identified from {log_name} by concic identify ({ident.model})"
-    data.pop("assumed", None)
     return data
 
 
-def write_vehicle_file(ident: Identification, path: str | Path, base: str | None) -> Path:
+def write_vehicle_file(ident: Identification, path: str | Path, base: str | Path | None) -> Path:
     import tomli_w
 
     path = Path(path)

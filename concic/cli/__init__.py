@@ -25,6 +25,9 @@ COMMAND_MODULES = (
     "concic.cli.commands.batch",
     "concic.cli.commands.replay",
     "concic.cli.commands.compare",
+    "concic.cli.commands.excite",
+    "concic.cli.commands.identify",
+    "concic.cli.commands.validate",
 )
 
 
