@@ -11,8 +11,9 @@ the latest ``time_s <= t`` (held, as the excitation run holds it), or with
 ``interpolate = true`` the straight line between the rows, taken at the middle of the
 control interval the command will be held for (the interval between the last two
 calls), so a held command has the signal's mean over its interval and lags it by
-nothing; after the last row the last one holds. Running it through ``concic run`` drives any plant, with any vehicle
-file (a fitted one), exactly as the excitation drove the logged vehicle.
+nothing; after the last row the last one holds. Running it through ``concic run``
+drives any plant, with any vehicle file (a fitted one), as the excitation drove the
+logged vehicle.
 """
 
 from __future__ import annotations
