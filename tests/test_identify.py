@@ -266,13 +266,18 @@ def test_replay_matches_the_linear_plant():
     assert math.isfinite(peak) and peak > 0
 
 
-def test_fit_refusals_name_the_flag(tmp_path, capsys, mujoco_run):
-    data = str(mujoco_run / "run")
+def test_fit_refusals_name_the_flag(tmp_path, capsys):
+    t = 0.01 * np.arange(100)
+    cols = {c: np.sin(t + k) * 0.01 for k, c in enumerate(("steer_front_rad", *NOISE))}
+    data = str(
+        VehicleLog("x", t, {**cols, "speed_mps": np.ones_like(t)}).to_csv(tmp_path / "l.csv")
+    )
     cases = [
         (["--fit", "wheel_radius_m"], "--fit", "cannot be fitted"),
         (["--fit", FIT[0] + "," + FIT[0]], "--fit", "twice"),
         (["--fit", "roll_stiffness_nm_per_rad", "--model", "linear2"], "--fit", "no roll"),
         (["--fit", FIT[0], "--model", "nonlinear9"], "--model", "must be one of"),
+        (["--fit", "steer_lag_s", "--model", "nonlinear3"], "--fit", "linear models only"),
     ]
     for extra, flag, words in cases:
         out = tmp_path / "out"
@@ -281,3 +286,25 @@ def test_fit_refusals_name_the_flag(tmp_path, capsys, mujoco_run):
         assert code == 2 and len(err.splitlines()) == 1, err
         assert flag in err and words in err, err
         assert not out.exists()
+
+
+def test_nonlinear3_sensitivities_match_central_differences_and_the_linear_model():
+    from concic.analysis.identify_nonlinear import simulate_nonlinear3
+
+    t = 0.02 * np.arange(101)
+    steer = np.column_stack([0.05 * np.sin(3.1 * t) * (t > 0.5), 0.03 * np.sin(1.7 * t + 1)])
+    speed = 1.0 + 0.05 * np.sin(0.5 * t)
+    outs = ["yaw_rate_radps", "lateral_accel_mps2", "roll_rad"]
+    fit = (FIT[0], FIT[2])
+    _, dy = simulate_nonlinear3(TRUTH, t, steer, speed, outs, fit)
+    for j, f in enumerate(fit):
+        h = 1e-4 * getattr(TRUTH, f)
+        up = simulate_nonlinear3(TRUTH, t, steer, speed, outs, values={f: getattr(TRUTH, f) + h})
+        dn = simulate_nonlinear3(TRUTH, t, steer, speed, outs, values={f: getattr(TRUTH, f) - h})
+        fd = (up[0] - dn[0]) / (2 * h)
+        assert np.allclose(dy[j], fd, rtol=1e-5, atol=1e-6 * np.max(np.abs(fd))), f
+    # at small steer and constant speed the nonlinear bicycle is the linear 3-DOF model
+    small = 0.1 * steer
+    y_nl, _ = simulate_nonlinear3(TRUTH, t, small, np.ones_like(t), outs)
+    y_lin, _ = ident.simulate(TRUTH, ident.ModelSpec("linear3", False), 1.0, t, small, outs)
+    assert np.all(np.max(np.abs(y_nl - y_lin), axis=0) < 0.03 * np.max(np.abs(y_lin), axis=0))

@@ -47,12 +47,13 @@ from typing import Any
 import numpy as np
 from scipy.linalg import expm
 
+from concic.analysis.identify_nonlinear import simulate_nonlinear3
 from concic.analysis.sensitivity import PARAMETERS, sixth_order_matrices
 from concic.core.errors import ParameterError
 from concic.io.logs import VehicleLog
 from concic.vehicles import Vehicle
 
-MODELS = ("linear3", "linear2")
+MODELS = ("linear3", "linear2", "nonlinear3")
 # Vehicle field -> index in sensitivity's alpha vector ("steer_lag_s" is tau, separate).
 _ALPHA_INDEX = {f: i for i, f in enumerate(PARAMETERS.values()) if f is not None}
 FITTABLE = (*_ALPHA_INDEX, "steer_lag_s")
@@ -79,7 +80,7 @@ class ModelSpec:
 
     @property
     def has_roll(self) -> bool:
-        return self.kind == "linear3"
+        return self.kind in ("linear3", "nonlinear3")
 
 
 def model_matrices(
@@ -251,6 +252,8 @@ def check_fit(v: Vehicle, fit: tuple[str, ...], model: str, log: VehicleLog) -> 
             raise ParameterError(
                 "fit", f"{name!r} cannot be fitted; allowed: {', '.join(FITTABLE)}"
             )
+        if model == "nonlinear3" and name == "steer_lag_s":
+            raise ParameterError("fit", "steer_lag_s is fitted with the linear models only")
         if model == "linear2" and name in ROLL_FIELDS:
             raise ParameterError(
                 "fit", f"{name} is a roll parameter: the linear2 model has no roll"
@@ -300,9 +303,13 @@ def identify(
     if not np.all(p0 > 0):
         raise ParameterError("initial", "starting values must be > 0")
 
-    def run(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        values = dict(zip(fit, theta * p0, strict=True))
+    def replay(values: dict[str, float], fit: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
+        if model == "nonlinear3":
+            return simulate_nonlinear3(v, log.time_s, steer, log["speed_mps"], outputs, fit, values)
         return simulate(v, spec, speed, log.time_s, steer, outputs, fit, values)
+
+    def run(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return replay(dict(zip(fit, theta * p0, strict=True)), fit)
 
     cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
 
@@ -383,7 +390,7 @@ def identify(
                 warnings.append(
                     f"{name} is poorly identified: standard error {100 * rel:.3g} % of the estimate"
                 )
-    p_init = simulate(v, spec, speed, log.time_s, steer, outputs)[0]
+    p_init = replay(dict(zip(fit, p0, strict=True)), ())[0]
     fitted = v.replace(**dict(zip(fit, (float(e) for e in estimate), strict=True)))
     return Identification(
         vehicle=v,

@@ -53,7 +53,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_log_options(p)
     add_vehicle_option(p)
     p.add_argument("--fit", required=True, metavar="NAME,NAME,..", help="vehicle fields to fit")
-    p.add_argument("--model", default="linear3", metavar="linear3|linear2", help="model")
+    p.add_argument("--model", default="linear3", metavar="linear3|linear2|nonlinear3", help="model")
     add_out_option(p, "output folder (default runs/identify/<vehicle>)")
     add_json_option(p, "print the result as JSON")
     p.set_defaults(handler=_run)
