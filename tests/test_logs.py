@@ -363,3 +363,87 @@ def test_truncated_mcap_is_refused(tmp_path, capsys):
     topic_map.write_text(TOPIC_MAP)
     err = refused(capsys, identify_argv(data, "--topic-map", str(topic_map)), tmp_path / "out")
     assert str(data) in err
+
+
+def test_csv_file_refusals(tmp_path, capsys):
+    empty = tmp_path / "empty.csv"
+    empty.write_text("")
+    assert "empty file" in refused(capsys, identify_argv(empty), tmp_path / "out")
+    binary = tmp_path / "binary.csv"
+    binary.write_bytes(b"\xff\xfe\x00\x81time_s\n")
+    assert "cannot be read" in refused(capsys, identify_argv(binary), tmp_path / "out")
+    no_time = write_csv(tmp_path / "no_time.csv", signals(), {"time_s": "t"})
+    err = refused(capsys, identify_argv(no_time), tmp_path / "out")
+    assert "time_s: missing column" in err
+    cols = signals()
+    cols["yaw_rate_radps"][12] = np.inf
+    err = refused(capsys, identify_argv(write_csv(tmp_path / "inf.csv", cols)), tmp_path / "out")
+    assert "yaw_rate_radps: not finite at sample 12" in err
+
+
+def test_recording_with_series_on_two_time_bases_needs_resampling(tmp_path, capsys):
+    from concic.io.recording import RunRecorder
+
+    cols = signals()
+    t = cols["time_s"]
+    rec = RunRecorder(tmp_path / "run.rrd", recording_name="two rates")
+    rec.send_series(
+        {
+            "body/motion/yaw_rate_radps": (t, cols["yaw_rate_radps"]),
+            "body/motion/lateral_accel_mps2": (t, cols["lateral_accel_mps2"]),
+            "speed/forward_mps": (t, cols["speed_mps"]),
+            "steering/front_rad": (t[::2], cols["steer_front_rad"][::2]),
+        }
+    )
+    rec.close()
+    err = refused(capsys, identify_argv(tmp_path / "run.rrd"), tmp_path / "out")
+    assert "steer_front_rad" in err and "another time base" in err and "resample_hz" in err
+    log = load_log(tmp_path / "run.rrd", resample_hz=100.0)
+    half = (t[::2], cols["steer_front_rad"][::2])  # what the 50 Hz series holds
+    assert np.allclose(log["steer_front_rad"], np.interp(log.time_s, *half), atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "text, field, words",
+    [
+        ('rate_hz = 50.0\ncolumns = "imu"\n', "columns", ("must be a table",)),
+        (
+            'rate_hz = 50.0\n[columns]\nyaw_rate = { topic = "/imu", field = "x" }\n',
+            "columns.yaw_rate",
+            ("unknown column",),
+        ),
+        (
+            'rate_hz = 50.0\n[columns]\nyaw_rate_radps = { topic = "/imu" }\n',
+            "columns.yaw_rate_radps",
+            ("topic =",),
+        ),
+        (
+            'rate_hz = 50.0\n[columns]\nyaw_rate_radps = { topic = "", field = "x" }\n',
+            "columns.yaw_rate_radps",
+            ("non-empty",),
+        ),
+    ],
+)
+def test_topic_map_shape_refusals(tmp_path, capsys, text, field, words):
+    data = tmp_path / "drive.mcap"
+    write_mcap(data)
+    topic_map = tmp_path / "topics.toml"
+    topic_map.write_text(text)
+    err = refused(capsys, identify_argv(data, "--topic-map", str(topic_map)), tmp_path / "out")
+    assert str(topic_map) in err and field in err
+    for word in words:
+        assert word in err, err
+
+
+def test_missing_topic_map_and_missing_ros_extra(tmp_path, capsys, monkeypatch):
+    import sys
+
+    data = tmp_path / "drive.mcap"
+    write_mcap(data)
+    argv = identify_argv(data, "--topic-map", str(tmp_path / "nope.toml"))
+    assert "no such file" in refused(capsys, argv, tmp_path / "out")
+    topic_map = tmp_path / "topics.toml"
+    topic_map.write_text(TOPIC_MAP)
+    monkeypatch.setitem(sys.modules, "mcap_ros2.decoder", None)  # as if not installed
+    err = refused(capsys, identify_argv(data, "--topic-map", str(topic_map)), tmp_path / "out")
+    assert "concic[ros]" in err

@@ -55,7 +55,7 @@ class Excitation:
     dual: bool  # the rear axle steered by its own signal
     sample_dt_s: float = 0.01
     f_min_hz: float = 0.1
-    f_max_hz: float = 2.0
+    f_max_hz: float = 4.0  # past CONCIC III's roll mode (~3 Hz: sqrt((K_phi - M_s g h)/I_x))
     prbs_clock_s: float = 0.25
     step_hold_s: float = 2.5
     seed: int = 0
