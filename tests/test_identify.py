@@ -296,15 +296,15 @@ def test_nonlinear3_sensitivities_match_central_differences_and_the_linear_model
     speed = 1.0 + 0.05 * np.sin(0.5 * t)
     outs = ["yaw_rate_radps", "lateral_accel_mps2", "roll_rad"]
     fit = (FIT[0], FIT[2])
-    _, dy = simulate_nonlinear3(TRUTH, t, steer, speed, outs, fit)
+    _, dy = simulate_nonlinear3(TRUTH, t, steer, speed, outs, fit, substeps=2)
     for j, f in enumerate(fit):
         h = 1e-4 * getattr(TRUTH, f)
-        up = simulate_nonlinear3(TRUTH, t, steer, speed, outs, values={f: getattr(TRUTH, f) + h})
-        dn = simulate_nonlinear3(TRUTH, t, steer, speed, outs, values={f: getattr(TRUTH, f) - h})
+        up = simulate_nonlinear3(TRUTH, t, steer, speed, outs, (), {f: getattr(TRUTH, f) + h}, 2)
+        dn = simulate_nonlinear3(TRUTH, t, steer, speed, outs, (), {f: getattr(TRUTH, f) - h}, 2)
         fd = (up[0] - dn[0]) / (2 * h)
         assert np.allclose(dy[j], fd, rtol=1e-5, atol=1e-6 * np.max(np.abs(fd))), f
     # at small steer and constant speed the nonlinear bicycle is the linear 3-DOF model
     small = 0.1 * steer
-    y_nl, _ = simulate_nonlinear3(TRUTH, t, small, np.ones_like(t), outs)
+    y_nl, _ = simulate_nonlinear3(TRUTH, t, small, np.ones_like(t), outs, substeps=4)
     y_lin, _ = ident.simulate(TRUTH, ident.ModelSpec("linear3", False), 1.0, t, small, outs)
     assert np.all(np.max(np.abs(y_nl - y_lin), axis=0) < 0.03 * np.max(np.abs(y_lin), axis=0))

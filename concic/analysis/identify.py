@@ -63,6 +63,7 @@ CORRELATION_LIMIT = 0.95
 RELATIVE_ERROR_LIMIT = 0.25
 RANK_TOLERANCE = 1e-8  # singular values below this fraction of the largest: rank-deficient
 SPEED_SPREAD = 0.05
+RK4_STEP_LIMIT = 0.5  # dt x rate: RK4's error on exp(-rate t) per step is then < 3e-4
 _I_ROLL = 3  # roll angle in the 3-DOF state [V_w, Omega, p, phi]
 
 
@@ -295,6 +296,15 @@ def identify(
             f"speed varies by {100 * spread:.3g} % (std over mean): the linear models assume "
             "a constant speed"
         )
+    if model == "nonlinear3":
+        # RK4 substeps: accurate while the step times the fastest lateral/yaw rate (the
+        # velocity constant (5.24) plus the yaw eigenvalue (5.25), from the start) is small
+        c_f, c_r = v.cornering_stiffness_front_n_per_rad, v.cornering_stiffness_rear_n_per_rad
+        rate = (c_f + c_r) / (v.mass_kg * speed)
+        rate += (v.cg_to_front_m**2 * c_f + v.cg_to_rear_m**2 * c_r) / (v.yaw_inertia_kgm2 * speed)
+        substeps = max(1, math.ceil(log.dt_s * rate / RK4_STEP_LIMIT))
+    else:
+        substeps = 1
     steer = np.column_stack([log["steer_front_rad"], log["steer_rear_rad"]])
     measured = np.column_stack([log[o] for o in outputs])
     start = {f: float(getattr(v, f)) for f in fit}
@@ -305,7 +315,9 @@ def identify(
 
     def replay(values: dict[str, float], fit: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
         if model == "nonlinear3":
-            return simulate_nonlinear3(v, log.time_s, steer, log["speed_mps"], outputs, fit, values)
+            return simulate_nonlinear3(
+                v, log.time_s, steer, log["speed_mps"], outputs, fit, values, substeps
+            )
         return simulate(v, spec, speed, log.time_s, steer, outputs, fit, values)
 
     def run(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -369,7 +381,7 @@ def identify(
         std = np.full(len(fit), np.nan)
         corr = np.full((len(fit), len(fit)), np.nan)
         # which directions the data do not see: the parameters in the null space
-        _, _, vt = np.linalg.svd(jac)
+        _, _, vt = np.linalg.svd(jac, full_matrices=False)
         null = [fit[j] for j in range(len(fit)) if np.any(np.abs(vt[-1:, j]) > 0.1)] or list(fit)
         names = ", ".join(null) if np.any(sv > 0) else ", ".join(fit)
         warnings.append(

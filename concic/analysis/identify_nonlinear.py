@@ -9,7 +9,7 @@ equations (6.9)-(6.13) in their nonlinear form
 
     lambda_j' = (df/dx) lambda_j + df/dp_j,   lambda_j(0) = 0
 
-are integrated with the states by one classical Runge-Kutta step per sample. The
+are integrated with the states by classical Runge-Kutta steps, ``substeps`` per sample. The
 partial derivatives of the right-hand side come from central differences of the pure
 function ``bicycle3`` (the trajectory's Jacobian does not: it is the integral of the
 sensitivity equations, exact to the integration's order). Outputs: yaw rate, roll and
@@ -54,8 +54,10 @@ def simulate_nonlinear3(
     outputs: list[str],
     fit: tuple[str, ...] = (),
     values: dict[str, float] | None = None,
+    substeps: int = 1,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Outputs (n_t, n_out) and d y / d p_j (n_par, n_t, n_out), as ``identify.simulate``."""
+    """Outputs (n_t, n_out) and d y / d p_j (n_par, n_t, n_out), as ``identify.simulate``;
+    ``substeps`` RK4 steps per sample interval."""
     values = dict(values or {})
     vehicle = v.replace(**values) if values else v
     f = _rhs_factory(nl.BicycleParams(vehicle))
@@ -90,11 +92,11 @@ def simulate_nonlinear3(
     z = np.zeros(_N * (1 + n_par))
     zs = np.empty((n_t, z.size))
     dz0 = np.empty((n_t, z.size))
-    parts = np.empty((n_t, 1 + n_par, _N))  # row 0: df/dx row of V_w' (kept below)
     steer = np.asarray(steer, dtype=float)
     speed = np.asarray(speed, dtype=float)
     jac_rows = np.empty((n_t, _N))
     dfdp_rows = np.empty((n_t, max(n_par, 1)))
+    h = dt / substeps
     for k in range(n_t):
         zs[k] = z
         d1, parts_k = augmented(z, speed[k], steer[k])
@@ -104,12 +106,21 @@ def simulate_nonlinear3(
             dfdp_rows[k] = parts_k[_N:, 0]
         if k == n_t - 1:
             break
-        u_mid, v_mid = 0.5 * (steer[k] + steer[k + 1]), 0.5 * (speed[k] + speed[k + 1])
-        d2, _ = augmented(z + 0.5 * dt * d1, v_mid, u_mid)
-        d3, _ = augmented(z + 0.5 * dt * d2, v_mid, u_mid)
-        d4, _ = augmented(z + dt * d3, speed[k + 1], steer[k + 1])
-        z = z + dt / 6.0 * (d1 + 2 * d2 + 2 * d3 + d4)
-    del parts
+        for i in range(substeps):  # inputs linear over the sample interval
+            a, m, b = i / substeps, (i + 0.5) / substeps, (i + 1.0) / substeps
+
+            def at(frac: float, k: int = k) -> tuple[float, np.ndarray]:
+                return (
+                    (1 - frac) * speed[k] + frac * speed[k + 1],
+                    (1 - frac) * steer[k] + frac * steer[k + 1],
+                )
+
+            if i > 0:
+                d1, _ = augmented(z, *at(a))
+            d2, _ = augmented(z + 0.5 * h * d1, *at(m))
+            d3, _ = augmented(z + 0.5 * h * d2, *at(m))
+            d4, _ = augmented(z + h * d3, *at(b))
+            z = z + h / 6.0 * (d1 + 2 * d2 + 2 * d3 + d4)
     x = zs[:, :_N]
     y = np.empty((n_t, len(outputs)))
     dy = np.empty((n_par, n_t, len(outputs)))

@@ -142,10 +142,9 @@ def load_log(
     elif path.suffix == ".mcap":
         if topic_map is None:
             raise InputError(source, "topic_map", "an MCAP log needs a TOML topic map")
-        raw = read_mcap(path, topic_map)
-        if resample_hz is None:
-            resample_hz = raw.pop("__rate_hz__")  # type: ignore[assignment]
-        raw.pop("__rate_hz__", None)
+        raw, map_rate_hz = read_mcap(path, topic_map)
+        # topics arrive at their own rates: an MCAP log is always resampled
+        resample_hz = map_rate_hz if resample_hz is None else resample_hz
     elif path.suffix == ".csv":
         raw = read_csv(path)
     else:
@@ -200,8 +199,9 @@ def read_rrd(path: Path) -> Raw:
     return {col: series[key] for key, col in RUN_SERIES.items() if key in series}
 
 
-def read_mcap(path: Path, topic_map: str | Path) -> Raw:
-    """Columns from ROS 2 messages (CDR) in an MCAP file, as the topic map names them."""
+def read_mcap(path: Path, topic_map: str | Path) -> tuple[Raw, float]:
+    """Columns from ROS 2 messages (CDR) in an MCAP file, as the topic map names them, and
+    the map's resampling rate."""
     spec, rate_hz = read_topic_map(Path(topic_map))
     try:
         from mcap.reader import make_reader
@@ -233,8 +233,7 @@ def read_mcap(path: Path, topic_map: str | Path) -> Raw:
             raise InputError(source, col, f"no messages on topic {spec[col][0]!r}")
         order = np.argsort(np.asarray(ts), kind="stable")
         out[col] = (np.asarray(ts)[order], np.asarray(vs, dtype=float)[order])
-    out["__rate_hz__"] = rate_hz  # type: ignore[assignment]
-    return out
+    return out, rate_hz
 
 
 def read_topic_map(path: Path) -> tuple[dict[str, tuple[str, str]], float]:
