@@ -9,7 +9,8 @@ speed V, built by ``concic.analysis.sensitivity.sixth_order_matrices`` (the line
 2-DOF model is its lateral/yaw block with M_s h = 0, which decouples roll exactly,
 (5.19)-(5.22)). When ``steer_lag_s`` is fitted the logged steering is read as the
 *command* and the first-order lag (6.24)-(6.30) is part of the model; otherwise the
-logged angles are the wheels' own and enter directly.
+logged angles are the wheels' own and enter directly. ``nonlinear3``: the bicycle 3-DOF
+(4.26)-(4.33) with the logged speed, through ``concic.analysis.identify_nonlinear``.
 
 Jacobian: the forward sensitivity equations (6.9)-(6.13),
 ``lambda_j' = A lambda_j + (dA/dp_j) x + (dB/dp_j) u``, integrated with the model,
