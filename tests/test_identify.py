@@ -12,7 +12,6 @@ about 4 %, 7 % and 6 % of the excitation's peaks, a consumer-grade IMU at 100 Hz
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import numpy as np
@@ -251,19 +250,18 @@ def test_sensitivity_jacobian_matches_central_differences():
 
 
 def test_replay_matches_the_linear_plant():
-    """identify's exact discretisation against the linear3 plant's RK45 on the same input."""
+    """identify's exact discretisation against the linear3 plant's RK45 on the same input:
+    the plant steers through its lag (smooth angles, which identify takes as linear between
+    samples). Measured: 0.05 % (yaw rate) and 0.13 % (roll) of the peak."""
     ex = make_excitation(TRUTH, "chirp", 1.0, 2.0, 8.0)
-    run = drive(make_plant("linear3", TRUTH, 0.01, steer_lag=False), TRUTH, ex, "linear3")
+    run = drive(make_plant("linear3", TRUTH, 0.01), TRUTH, ex, "linear3")
     log = excitation_log(run, "x")
     steer = np.column_stack([log["steer_front_rad"], log["steer_rear_rad"]])
-    y, _ = ident.simulate(
-        TRUTH, ident.ModelSpec("linear3", False), 1.0, log.time_s, steer, ["yaw_rate_radps"]
-    )
-    # the plant holds each command over its interval: the same FOH input only where it is
-    # constant, so compare loosely (0.5 % of the peak)
-    peak = np.max(np.abs(log["yaw_rate_radps"]))
-    assert np.max(np.abs(y[:, 0] - log["yaw_rate_radps"])) < 0.05 * peak
-    assert math.isfinite(peak) and peak > 0
+    outs = ["yaw_rate_radps", "roll_rad"]
+    y, _ = ident.simulate(TRUTH, ident.ModelSpec("linear3", False), 1.0, log.time_s, steer, outs)
+    for i, name in enumerate(outs):
+        peak = np.max(np.abs(log[name]))
+        assert peak > 0 and np.max(np.abs(y[:, i] - log[name])) < 0.005 * peak, name
 
 
 def test_fit_refusals_name_the_flag(tmp_path, capsys):
