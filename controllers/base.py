@@ -11,9 +11,11 @@ the registry can build them from a scenario's table and refuse bad values.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import MISSING, dataclass, field, fields
 from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
 
 from concic.core.errors import InputError
 from concic.core.types import Command, Observation, SteerCommand
@@ -151,3 +153,119 @@ def require_layout(vehicle: Vehicle, name: str, allowed: tuple[Layout, ...]) -> 
 
 
 STEERED_LAYOUTS = (Layout.DOUBLE_STEER, Layout.TRICYCLE, Layout.CAR)
+
+
+def response_time_s(vehicle: Vehicle, speed_mps: float) -> float:
+    """How fast the vehicle answers a steering command at ``speed_mps`` (s).
+
+    The steering lag plus the slowest time constant of the linear 2-DOF model (5.19)-(5.22):
+    a geometric law (proportional, (7.14)-(7.15), pure pursuit) that ignores these dynamics can
+    close its loop at most at about 1 / T before they cost it its damping. For an oversteering
+    vehicle past its critical speed the 2-DOF model is unstable and T is infinite.
+    """
+    v = vehicle
+    speed = max(abs(speed_mps), 1e-3)
+    a, b, m, i_z = v.cg_to_front_m, v.cg_to_rear_m, v.mass_kg, v.yaw_inertia_kgm2
+    c_f, c_r = v.cornering_stiffness_front_n_per_rad, v.cornering_stiffness_rear_n_per_rad
+    # A = [[y_v/m, y_r/m - V], [n_v/I_z, n_r/I_z]] of (5.19)-(5.22), eigenvalues in closed form
+    a11 = -(c_f + c_r) / (m * speed)
+    a12 = (b * c_r - a * c_f) / (m * speed) - speed
+    a21 = (b * c_r - a * c_f) / (i_z * speed)
+    a22 = -(a * a * c_f + b * b * c_r) / (i_z * speed)
+    half_trace, det = 0.5 * (a11 + a22), a11 * a22 - a12 * a21
+    disc = half_trace * half_trace - det
+    slowest = half_trace if disc < 0.0 else half_trace + math.sqrt(disc)  # real part nearest 0
+    lateral_s = math.inf if slowest >= 0.0 else -1.0 / slowest
+    return v.steer_lag_s + lateral_s
+
+
+GUARD_DAMPING = 0.35
+"""Damping ratio the gain guard keeps (capped by the law's own kinematic damping)."""
+
+
+def loop_damping(vehicle: Vehicle, speed_mps: float, gains: np.ndarray, kinematic: bool):
+    """Least damping ratio of the steering laws delta = -gain . [e_d, V_w, Omega, e_theta]
+    around the vehicle on a straight, linearised at ``speed_mps``; ``gains`` (4,) or (k, 4).
+
+    ``kinematic``: the no-slip bicycle without steering lag (V_w = b Omega, Omega = V delta / L),
+    the model a geometric law is designed on; otherwise the linear 2-DOF model (5.19)-(5.22)
+    with the first-order steering lag and the error kinematics e_d' = V_w + V e_theta,
+    e_theta' = Omega (7.19)-(7.25).
+    """
+    v, speed = vehicle, float(speed_mps)
+    g = np.atleast_2d(np.asarray(gains, dtype=float))
+    k_d, k_v, k_r, k_t = g.T
+    if kinematic:
+        wb, b = v.wheelbase_m, v.cg_to_rear_m
+        # delta appears on both sides through V_w and Omega: solve the algebraic loop
+        c = speed / (wb * (1.0 + (k_v * b + k_r) * speed / wb))
+        a_mat = np.zeros((len(g), 2, 2))
+        a_mat[:, 0, 0], a_mat[:, 0, 1] = -b * c * k_d, speed - b * c * k_t
+        a_mat[:, 1, 0], a_mat[:, 1, 1] = -c * k_d, -c * k_t
+    else:
+        from concic.dynamics.linear import linear2
+
+        a2, b2 = linear2(v, speed)
+        tau = max(v.steer_lag_s, 1e-3)
+        a_mat = np.zeros((len(g), 5, 5))
+        a_mat[:, 0, 1], a_mat[:, 0, 3], a_mat[:, 3, 2] = 1.0, speed, 1.0
+        a_mat[:, 1:3, 1:3], a_mat[:, 1:3, 4] = a2, b2[:, 0]
+        a_mat[:, 4, :4], a_mat[:, 4, 4] = -g / tau, -1.0 / tau
+    eig = np.linalg.eigvals(a_mat)
+    size = np.abs(eig)
+    ratio = np.where(size > 1e-9, -eig.real / np.maximum(size, 1e-300), 1.0)
+    zeta = ratio.min(axis=1)
+    return zeta if np.ndim(gains) > 1 else float(zeta[0])
+
+
+def guard_scales(
+    vehicle: Vehicle, speeds_mps: np.ndarray, gain_at: Callable[[float, float, float], np.ndarray]
+) -> np.ndarray:
+    """Gain-guard factors (sigma_offset, sigma_heading) in (0, 1] per design speed.
+
+    A law with fixed gains is a loop whose bandwidth grows with speed: gains that suit an AGV
+    at 1 m/s make a car at 20 m/s weave off the road, since the tyres' and the steering's lag
+    the law ignores then take its damping. Where the linearised dynamic loop keeps at least
+    0.8 of the damping the law has on the kinematic bicycle (capped at GUARD_DAMPING), the
+    factors are 1 and the law is exactly as given (CONCIC III and the tricycle at their
+    speeds, the thesis's gains and g sweep included); elsewhere the offset and heading gains
+    are scaled down, on a grid, to the pair that restores that damping with the largest
+    gains (or, if none does, the best damped). ``gain_at(V, sigma_d, sigma_t)`` is the law's
+    linearised gain on [e_d, V_w, Omega, e_theta].
+    """
+    s_d, s_t = np.meshgrid(np.geomspace(1e-3, 1.0, 28), np.geomspace(1e-2, 1.0, 16))
+    s_d, s_t = s_d.ravel(), s_t.ravel()
+    out = np.ones((len(speeds_mps), 2))
+    for i, speed in enumerate(speeds_mps):
+        target = min(GUARD_DAMPING, loop_damping(vehicle, speed, gain_at(speed, 1, 1), True))
+        if loop_damping(vehicle, speed, gain_at(speed, 1.0, 1.0), False) >= 0.8 * target:
+            continue
+        gains = np.array([gain_at(speed, d, h) for d, h in zip(s_d, s_t, strict=True)])
+        zeta = np.minimum(loop_damping(vehicle, speed, gains, False), target)
+        # reaching the damping first, then the largest gains (the fastest loop)
+        best = np.lexsort((s_d * s_t, zeta))[-1]
+        out[i] = s_d[best], s_t[best]
+    return out
+
+
+def guard_enabled(params: Any, gain_names: tuple[str, ...]) -> bool:
+    """``params.gain_guard``, or when None: whether every named gain is at its default."""
+    if params.gain_guard is not None:
+        return bool(params.gain_guard)
+    defaults = {f.name: f.default for f in fields(params)}
+    return all(getattr(params, name) == defaults[name] for name in gain_names)
+
+
+def guard_speeds(vehicle: Vehicle, top_speed_mps: float | None) -> np.ndarray:
+    """Design speeds of the gain guard: 12 from 0.1 m/s to the run's (or vehicle's) top."""
+    top = vehicle.max_speed_mps if top_speed_mps is None else top_speed_mps
+    return np.linspace(0.1, max(top, 0.2), 12)
+
+
+def interpolate_scales(speeds_mps: np.ndarray, scales: np.ndarray, speed_mps: float):
+    """The guard factors at ``speed_mps``, linear between design speeds, clamped at the ends."""
+    s = abs(speed_mps)
+    return (
+        float(np.interp(s, speeds_mps, scales[:, 0])),
+        float(np.interp(s, speeds_mps, scales[:, 1])),
+    )

@@ -95,9 +95,16 @@ class SpeedSchedule:
         )
 
 
-def schedule_speeds(vehicle: Vehicle, min_speed_mps: float, points: int) -> np.ndarray:
-    """The design grid: from min_speed_mps to the vehicle's top speed."""
-    top = max(vehicle.max_speed_mps, min_speed_mps)
+def schedule_speeds(
+    vehicle: Vehicle, min_speed_mps: float, points: int, top_speed_mps: float | None = None
+) -> np.ndarray:
+    """The design grid: from min_speed_mps to the run's top speed (the vehicle's when unknown).
+
+    A grid over the vehicle's whole range would put a car's 1 m/s run between designs tens of
+    m/s apart, and linear interpolation of gains that vary like 1/V is then far off.
+    """
+    top = vehicle.max_speed_mps if top_speed_mps is None else top_speed_mps
+    top = max(top, min_speed_mps)
     return np.linspace(min_speed_mps, top, int(points)) if top > min_speed_mps else np.array([top])
 
 
@@ -114,11 +121,16 @@ def schedule_points_param():
 
 
 def speed_schedule(
-    vehicle: Vehicle, params: Any, design: Callable[[Vehicle, float], GainPoint]
+    vehicle: Vehicle,
+    params: Any,
+    design: Callable[[Vehicle, float], GainPoint],
+    top_speed_mps: float | None = None,
 ) -> SpeedSchedule:
-    """``design`` on the grid of ``params.schedule_min_speed_mps`` / ``schedule_points``
-    (any Params declaring the two schedule fields)."""
-    speeds = schedule_speeds(vehicle, params.schedule_min_speed_mps, params.schedule_points)
+    """``design`` on the grid of ``params.schedule_min_speed_mps`` / ``schedule_points`` up to
+    ``top_speed_mps`` (any Params declaring the two schedule fields)."""
+    speeds = schedule_speeds(
+        vehicle, params.schedule_min_speed_mps, params.schedule_points, top_speed_mps
+    )
     return SpeedSchedule(speeds, lambda v: design(vehicle, v))
 
 
@@ -208,11 +220,18 @@ class LqrController:
             q = q_full
         return feedforward_point(model, lqr_gain(model.a, model.b, q, r))
 
+    top_speed_mps: float | None = None  # set by plan_speeds; None: the vehicle's top speed
+
+    def plan_speeds(self, low_mps: float, high_mps: float) -> None:
+        """The speeds the coming run asks for (the runner calls this before ``reset``): the
+        gain schedule spans them rather than the vehicle's whole speed range."""
+        self.top_speed_mps = float(high_mps)
+
     def reset(self, vehicle: Vehicle, path: Path) -> None:
         layouts = self._layouts()
         require_layout(vehicle, self.name, layouts)
         self.vehicle = vehicle
-        self.schedule = speed_schedule(vehicle, self.params, self.design)
+        self.schedule = speed_schedule(vehicle, self.params, self.design, self.top_speed_mps)
         self.lag_states = self.design_lag_s(vehicle) is not None
         self.path = path
         self.lead_s = self.design_lag_s(vehicle) or 0.0

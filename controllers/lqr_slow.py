@@ -42,6 +42,7 @@ from concic.controllers.base import (
 )
 from concic.controllers.lqr import (
     GainPoint,
+    LqrController,
     lqr_gain,
     schedule_min_speed_param,
     schedule_points_param,
@@ -119,10 +120,13 @@ class SlowLqrController:
         rows = self.slow_rows(vehicle, speed_mps)
         return GainPoint(speed_mps, slow.gain @ rows, slow.x_ff, slow.u_ff)
 
+    top_speed_mps: float | None = None  # set by plan_speeds; None: the vehicle's top speed
+    plan_speeds = LqrController.plan_speeds
+
     def reset(self, vehicle: Vehicle, path: Path) -> None:
         require_layout(vehicle, self.name, STEERED_LAYOUTS)
         self.vehicle, self.path = vehicle, path
-        self.schedule = speed_schedule(vehicle, self.params, self.design)
+        self.schedule = speed_schedule(vehicle, self.params, self.design, self.top_speed_mps)
 
     def __call__(self, observation: Observation) -> SteerCommand:
         point = self.schedule.at(guarded_speed(observation.state.forward_speed_mps))

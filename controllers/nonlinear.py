@@ -19,7 +19,19 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from concic.controllers.base import STEERED_LAYOUTS, Params, param, require_layout, steer_command
+import numpy as np
+
+from concic.controllers.base import (
+    STEERED_LAYOUTS,
+    Params,
+    guard_enabled,
+    guard_scales,
+    guard_speeds,
+    interpolate_scales,
+    param,
+    require_layout,
+    steer_command,
+)
 from concic.core.types import Observation, SteerCommand
 from concic.paths.base import Path
 from concic.vehicles import Vehicle
@@ -30,6 +42,12 @@ class NonlinearParams(Params):
     g: float = param(0.6, "overall tuning factor g (7.15)", low=0.0)
     k_1: float = param(1.0, "weight K_1 of the zero-slip angle delta_0", low=0.0)
     k_2: float = param(1.0, "weight K_2 of the offset e_d (rad/m)", low=0.0)
+    gain_guard: bool | None = param(
+        None,
+        "scale the gains down at speeds where the vehicle's dynamics would take the loop's "
+        "damping (controllers.base.guard_scales); default: on while the gains are the "
+        "defaults (sized for CONCIC III, where it never acts), off for gains you set",
+    )
 
 
 class NonlinearController:
@@ -39,9 +57,30 @@ class NonlinearController:
     def __init__(self, params: NonlinearParams | None = None) -> None:
         self.params = params or NonlinearParams()
 
+    top_speed_mps: float | None = None  # set by plan_speeds; None: the vehicle's top speed
+
+    def plan_speeds(self, low_mps: float, high_mps: float) -> None:
+        """The speeds the coming run asks for (the runner calls this before ``reset``)."""
+        self.top_speed_mps = float(high_mps)
+
     def reset(self, vehicle: Vehicle, path: Path) -> None:
         require_layout(vehicle, self.name, STEERED_LAYOUTS)
         self.vehicle = vehicle
+        p, a = self.params, vehicle.cg_to_front_m
+        self.guard = None
+        if guard_enabled(p, ("g", "k_1", "k_2")):
+            # (7.15) on a straight: delta = g (K_1 (a Omega / V - e_theta) - K_2 e_d)
+            speeds = guard_speeds(vehicle, self.top_speed_mps)
+            self.guard = (
+                speeds,
+                guard_scales(
+                    vehicle,
+                    speeds,
+                    lambda v, s_d, s_t: (
+                        p.g * np.array([s_d * p.k_2, 0.0, -s_t * p.k_1 * a / v, s_t * p.k_1])
+                    ),
+                ),
+            )
 
     def __call__(self, observation: Observation) -> SteerCommand:
         p, e, st = self.params, observation.errors, observation.state
@@ -49,5 +88,8 @@ class NonlinearController:
         a = self.vehicle.cg_to_front_m
         e_theta = e.heading_error_rad
         delta_0 = math.atan2(a * st.yaw_rate_radps - v * math.sin(e_theta), v * math.cos(e_theta))
-        delta = p.g * (p.k_1 * delta_0 - p.k_2 * e.offset_m)
+        s_d = s_t = 1.0
+        if self.guard is not None:
+            s_d, s_t = interpolate_scales(*self.guard, v)
+        delta = p.g * (s_t * p.k_1 * delta_0 - s_d * p.k_2 * e.offset_m)
         return steer_command(observation, self.vehicle, delta)

@@ -37,6 +37,7 @@ from concic.controllers.base import (
     steer_command,
 )
 from concic.controllers.lqr import (
+    LqrController,
     schedule_min_speed_param,
     schedule_points_param,
     speed_schedule,
@@ -90,6 +91,9 @@ class PreviewController:
     def __init__(self, params: PreviewParams | None = None) -> None:
         self.params = params or PreviewParams()
 
+    top_speed_mps: float | None = None  # set by plan_speeds; None: the vehicle's top speed
+    plan_speeds = LqrController.plan_speeds
+
     def reset(self, vehicle: Vehicle, path: Path) -> None:
         require_layout(vehicle, self.name, STEERED_LAYOUTS)
         p = self.params
@@ -97,7 +101,7 @@ class PreviewController:
         slow = SlowLqrController(
             SlowLqrParams(q_offset=p.q_offset, q_heading=p.q_heading, r_steer=p.r_steer)
         )
-        self.schedule = speed_schedule(vehicle, p, slow.design_slow)
+        self.schedule = speed_schedule(vehicle, p, slow.design_slow, self.top_speed_mps)
         lag = vehicle.steer_lag_s if p.steer_lag_s is None else p.steer_lag_s
         self.lead_s = lag
 

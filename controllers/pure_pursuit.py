@@ -8,7 +8,15 @@ rear axle is the look-ahead l_d, and steers onto the circle through both:
     kappa = 2 sin(alpha) / l_d,   delta_f = atan(L kappa)
 
 with alpha the bearing of the goal in the body frame. Look-ahead:
-l_d = max(min_lookahead_m, lookahead_m + lookahead_time_s * |V|).
+l_d = max(min_lookahead_m, l_0 + lookahead_time_s * |V|), with l_0 = lookahead_m when set.
+
+By default l_0 comes from the vehicle, since one number cannot serve a 0.8 m AGV and a car:
+l_0 = max(L, sqrt(2) V T), T the steering lag plus the slowest time constant of the 2-DOF
+model at speed V (``response_time_s``). The linearised loop below has
+omega_n = sqrt(2) V / l_d, so the speed term keeps omega_n <= 1 / T: the dynamics pure pursuit
+ignores cost it at most about 45 degrees of phase at the loop's bandwidth. A look-ahead
+shorter than the wheelbase makes the gain 2 L / l_d^2 saturate the steering. CONCIC III
+(L = 0.8 m, T <= 0.15 s up to its 2 m/s) gets l_0 = L = 0.8 m at every speed.
 
 Linearised on a straight path (rear-axle offset y, heading error theta;
 goal lateral coordinate in the body frame -(y + l_d theta)):
@@ -22,7 +30,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from concic.controllers.base import STEERED_LAYOUTS, Params, param, require_layout, steer_command
+from concic.controllers.base import (
+    STEERED_LAYOUTS,
+    Params,
+    param,
+    require_layout,
+    response_time_s,
+    steer_command,
+)
 from concic.core.types import Observation, SteerCommand
 from concic.paths.base import Path
 from concic.vehicles import Vehicle
@@ -30,11 +45,22 @@ from concic.vehicles import Vehicle
 
 @dataclass(frozen=True)
 class PurePursuitParams(Params):
-    lookahead_m: float = param(0.8, "fixed part of the look-ahead distance l_d (m)", low=0.0)
+    lookahead_m: float | None = param(
+        None,
+        "fixed part of the look-ahead distance l_d (m); default: from the vehicle, "
+        "max(L, sqrt(2) V T) with T the vehicle's response time at V",
+        low=0.0,
+    )
     lookahead_time_s: float = param(
         0.0, "speed-proportional part of l_d: l_d += this * |V| (s)", low=0.0
     )
     min_lookahead_m: float = param(0.2, "lower bound of l_d (m)", low=0.0, low_inclusive=False)
+
+
+def vehicle_lookahead_m(vehicle: Vehicle, speed_mps: float) -> float:
+    """The default fixed look-ahead l_0 = max(L, sqrt(2) V T) of the module docstring."""
+    reach_m = math.sqrt(2.0) * speed_mps * response_time_s(vehicle, speed_mps)
+    return max(vehicle.wheelbase_m, min(reach_m, 1e6))  # an unstable vehicle: look far
 
 
 class PurePursuitController:
@@ -50,8 +76,11 @@ class PurePursuitController:
         self.path = path
 
     def lookahead_m(self, speed_mps: float) -> float:
+        """l_d at ``speed_mps`` (module docstring); the default needs ``reset`` first."""
         p = self.params
-        return max(p.min_lookahead_m, p.lookahead_m + p.lookahead_time_s * abs(speed_mps))
+        speed = abs(speed_mps)
+        base = vehicle_lookahead_m(self.vehicle, speed) if p.lookahead_m is None else p.lookahead_m
+        return max(p.min_lookahead_m, base + p.lookahead_time_s * speed)
 
     def goal_s(self, x_m: float, y_m: float, s_near_m: float, lookahead_m: float) -> float:
         """Arc length ahead of s_near whose path point lies lookahead_m from (x, y).

@@ -296,6 +296,13 @@ class SpeedRegulatedController:
     def preview_distances_m(self) -> Any:
         return getattr(self.inner, "preview_distances_m", None)
 
+    def plan_speeds(self, low_mps: float, high_mps: float) -> None:
+        """Forwarded to the inner controller, which sees at most this wrapper's speeds."""
+        plan = getattr(self.inner, "plan_speeds", None)
+        if plan is not None:
+            cap = self.params.max_speed_mps
+            plan(low_mps, high_mps if cap is None else min(high_mps, cap))
+
     def reset(self, vehicle: Vehicle, path: Path) -> None:
         self.inner.reset(vehicle, path)
         self.path = path

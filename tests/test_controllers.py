@@ -64,6 +64,7 @@ def char_poly(name: str, params: dict, speed: float) -> np.ndarray:
             kd, kt = p.g * p.k_2 * scale, p.g * p.k_1 * scale
         return np.array([1.0, speed * (b * kd + kt) / wb, speed**2 * kd / wb])
     if name == "pure_pursuit":
+        ctrl.reset(V3, LINE)  # the default look-ahead comes from the vehicle
         ld = ctrl.lookahead_m(speed)
         return np.array([1.0, 2 * speed / ld, 2 * speed**2 / ld**2])
     if name == "stanley":
@@ -88,6 +89,7 @@ def lag_loop_gain(name: str, speed: float = SPEED) -> np.ndarray:
     if name == "nonlinear":
         return np.array([p.g * p.k_2, 0.0, -p.g * p.k_1 * a / speed, p.g * p.k_1])
     if name == "pure_pursuit":
+        ctrl.reset(V3, LINE)  # the default look-ahead comes from the vehicle
         ld = ctrl.lookahead_m(speed)
         c = 2.0 * wb / ld**2
         return np.array([c, 0.0, 0.0, c * (ld - b)])

@@ -142,12 +142,18 @@ class Path:
             idx = np.arange(len(self.s_m))
         else:
             hint = self._normalise(float(s_hint))
+            if not self.closed:
+                # an open path's nearest point lies in [0, length]: a hint beyond an end (a
+                # rear axle behind the start, a preview point past the end) searches from it
+                hint = min(max(hint, 0.0), self.length_m)
             ahead = self.s_m - hint
             if self.closed:
                 ahead = (
                     np.remainder(ahead + 0.5 * self.length_m, self.length_m) - 0.5 * self.length_m
                 )
             idx = np.flatnonzero(np.abs(ahead) <= max(window_m, 2.0 * self._max_spacing))
+            if idx.size == 0:  # a window narrower than the node spacing: the nearest node
+                idx = np.array([int(np.argmin(np.abs(ahead)))])
         d2 = (self.x_m[idx] - x_m) ** 2 + (self.y_m[idx] - y_m) ** 2
         s = float(self.s_m[idx[int(np.argmin(d2))]])
         if s_hint is not None and self.closed:

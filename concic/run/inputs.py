@@ -25,6 +25,20 @@ from concic.run.scenario import Scenario, SpeedSpec
 # --- speed reference -----------------------------------------------------------------
 
 
+def speed_range_mps(scenario: Scenario) -> tuple[float, float]:
+    """The lowest and highest speed the scenario asks for (reference and initial speed)."""
+    spec = scenario.speed
+    if spec.mode == "constant":
+        speeds = [spec.speed_mps]
+    elif spec.mode == "profile":
+        speeds = [v for _, v in spec.points]
+    else:
+        speeds = [spec.min_speed_mps, spec.max_speed_mps]
+    if scenario.initial.speed_mps is not None:
+        speeds.append(scenario.initial.speed_mps)
+    return min(speeds), max(speeds)
+
+
 class SpeedReference:
     """The speed the vehicle is asked to hold: constant, a profile, or curvature-limited.
 

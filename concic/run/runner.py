@@ -33,7 +33,13 @@ from concic.core.errors import InputError, SimulationError
 from concic.core.types import Observation, SteerCommand, signal_names, state_to_row
 from concic.io.provenance import git_revision
 from concic.paths.projection import project_rows
-from concic.run.inputs import ErrorSensor, ScenarioController, SpeedReference, disturbance_at
+from concic.run.inputs import (
+    ErrorSensor,
+    ScenarioController,
+    SpeedReference,
+    disturbance_at,
+    speed_range_mps,
+)
 from concic.run.metrics import summarize, travelled_m
 from concic.run.result import RunResult
 from concic.run.scenario import Scenario, build_path, load_scenario
@@ -92,7 +98,11 @@ def make_scenario_plant(scenario: Scenario) -> Any:
 def _load_controller(scenario: Scenario) -> Any:
     from concic.controllers import resolve_controller
 
-    return resolve_controller(scenario.controller.name, dict(scenario.controller.params))
+    controller = resolve_controller(scenario.controller.name, dict(scenario.controller.params))
+    plan = getattr(controller, "plan_speeds", None)  # optional: gain-scheduled controllers
+    if plan is not None:
+        plan(*speed_range_mps(scenario))
+    return controller
 
 
 class _Progress:
