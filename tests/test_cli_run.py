@@ -118,13 +118,13 @@ def test_set_and_controller_flags_reach_the_run(tmp_path: Path, capsys) -> None:
     assert not list(one_run_dir(out).glob("*.png"))
 
 
-def test_failing_run_exits_3_and_keeps_its_summary(tmp_path: Path, capsys) -> None:
+def test_failing_run_exits_4_and_keeps_its_summary(tmp_path: Path, capsys) -> None:
     path = write(tmp_path, edited(simulation__duration_s=3.0))
     out = tmp_path / "out"
     argv = ["run", str(path), "--out", str(out), "--controller", "_standin:FailingController"]
-    assert main(argv) == 3
+    assert main(argv) == 4  # issue 10: an exception is an error, not a divergence (3)
     summary = json.loads((one_run_dir(out) / "summary.json").read_text())
-    assert summary["status"] == "diverged" and "t = 1.0" in summary["reason"]
+    assert summary["status"] == "error" and "t = 1.0" in summary["reason"]
 
 
 def test_batch_runs_in_parallel_and_prints_one_table(tmp_path: Path, capsys) -> None:

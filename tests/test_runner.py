@@ -243,20 +243,24 @@ def test_interrupted_run_leaves_recording_and_summary(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize(
-    ("controller", "words"),
-    [("_standin:FailingController", "RuntimeError"), ("_standin:NanController", "")],
+    ("controller", "words", "status"),
+    [
+        # issue 10: an exception is a bug, not vehicle instability: status error
+        ("_standin:FailingController", "RuntimeError", "error"),
+        ("_standin:NanController", "", "diverged"),
+    ],
 )
-def test_failing_run_is_marked_diverged_with_time(
-    tmp_path: Path, controller: str, words: str
+def test_failing_run_is_marked_with_its_status_and_time(
+    tmp_path: Path, controller: str, words: str, status: str
 ) -> None:
     scenario = make(controller={"name": controller}, simulation={"duration_s": 5.0})
     result = run_scenario(scenario, out_dir=tmp_path, figures=True)
-    assert result.status == "diverged"
+    assert result.status == status
     assert words in result.reason
     assert result.end_time_s == pytest.approx(1.0, abs=0.011)
     assert np.all(np.isfinite(result.signals))
     summary = json.loads((result.run_dir / "summary.json").read_text())
-    assert summary["status"] == "diverged" and summary["reason"] == result.reason
+    assert summary["status"] == status and summary["reason"] == result.reason
     series = read_series(result.run_dir / "run.rrd")
     assert series["body/pose/x_m"][0][-1] == pytest.approx(result.end_time_s)
     # the vehicle drove straight at 1 m/s until it failed

@@ -10,10 +10,12 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import signal
 import sys
+import threading
 
 from concic import __version__
-from concic.core.errors import InputError, ParameterError, SimulationError
+from concic.core.errors import InputError, ParameterError, SimulationError, Terminated
 
 COMMAND_MODULES = (
     "concic.cli.commands.vehicles",
@@ -47,8 +49,13 @@ def as_flag_error(err: InputError) -> InputError:
     ``step_deg``), so the mapping is the spelling.
     """
     if isinstance(err, ParameterError):
-        return InputError("--" + err.parameter.replace("_", "-"), err.field, err.message)
+        flag = FLAG_ALIASES.get(err.parameter, "--" + err.parameter.replace("_", "-"))
+        return InputError(flag, err.field, err.message)
     return err
+
+
+FLAG_ALIASES = {"out_dir": "--out"}
+"""Parameters whose flag is not their spelling."""
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -58,6 +65,7 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     parser = build_parser()
     args = parser.parse_args(argv)
+    previous = _terminate_like_ctrl_c()
     try:
         return int(args.handler(args) or 0)
     except InputError as err:
@@ -66,6 +74,43 @@ def main(argv: list[str] | None = None) -> int:
     except SimulationError as err:
         print(f"concic: {err}", file=sys.stderr)
         return 3
+    except Terminated as err:
+        print(f"concic: terminated by {err.by}", file=sys.stderr)
+        return 128 + getattr(signal, err.by).value
     except KeyboardInterrupt:
         print("concic: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # `concic vehicles --json | head`: the reader left; say nothing more to it
+        _silence_stdout()
+        return 141
+    finally:
+        _restore(previous)
+
+
+def _raise_terminated(signum: int, _frame: object) -> None:
+    raise Terminated(signal.Signals(signum).name)
+
+
+def _terminate_like_ctrl_c() -> dict[int, object]:
+    """SIGTERM and SIGHUP end a command as Ctrl-C does (summary, readable recording), in the
+    main thread only (a worker process or thread keeps what it was given)."""
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    previous = {}
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        previous[sig] = signal.signal(sig, _raise_terminated)
+    return previous
+
+
+def _restore(previous: dict[int, object]) -> None:
+    for sig, handler in previous.items():
+        signal.signal(sig, handler)
+
+
+def _silence_stdout() -> None:
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass

@@ -25,6 +25,18 @@ class SimulationError(RuntimeError):
         super().__init__(f"simulation diverged at t = {time_s:.4f} s: {reason}")
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (or SIGHUP) handled like Ctrl-C: the run stops cleanly, its summary says by what.
+
+    A KeyboardInterrupt, so every place that keeps a readable recording on Ctrl-C does the
+    same for a scheduler's or ``docker stop``'s termination.
+    """
+
+    def __init__(self, signal_name: str) -> None:
+        self.by = signal_name
+        super().__init__(signal_name)
+
+
 class ParameterError(InputError):
     """A bad argument to a library function, named by the parameter that carried it.
 

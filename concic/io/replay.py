@@ -230,13 +230,16 @@ def export_table(rrd: str | Path, out: str | Path) -> Path:
             str(out), "--table", f"must end in {' or '.join(TABLE_FORMATS)}, got {out.suffix!r}"
         )
     table = series_table(rrd)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    if out.suffix == ".csv":
-        import pyarrow.csv as pcsv
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        if out.suffix == ".csv":
+            import pyarrow.csv as pcsv
 
-        pcsv.write_csv(table, out)
-    else:
-        import pyarrow.parquet as pq
+            pcsv.write_csv(table, out)
+        else:
+            import pyarrow.parquet as pq
 
-        pq.write_table(table, out)
+            pq.write_table(table, out)
+    except OSError as err:  # /proc/x.csv, a read-only or full file system
+        raise InputError(str(out), "table", f"cannot write it: {err.strerror or err}") from None
     return out

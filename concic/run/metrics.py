@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from concic.io.provenance import git_revision
+from concic.run.result import FAILED_STATUSES
 
 if TYPE_CHECKING:
     from concic.run.result import RunResult
@@ -59,6 +60,19 @@ def time_decimals(dt_s: float) -> int:
         if abs(round(dt_s, d) - dt_s) <= 1e-12 * max(1.0, dt_s):
             return d
     return 12
+
+
+NULL_WHEN_FAILED = (
+    "rms_offset_m",
+    "max_abs_offset_m",
+    "rms_heading_error_rad",
+    "max_abs_heading_error_rad",
+    "settling_time_2cm_s",
+    "overshoot_m",
+    "integral_steer_sq_rad2s",
+    "integral_wheel_speed_diff_sq_rad2ps",
+    "max_abs_lateral_accel_mps2",
+)
 
 
 def summarize(result: RunResult, revision: str | bool | None = False) -> dict[str, Any]:
@@ -117,5 +131,10 @@ def summarize(result: RunResult, revision: str | bool | None = False) -> dict[st
         "seed": result.scenario.seed,
         "concic_version": concic.__version__,
         "git_revision": git_revision() if revision is False else revision,
+        "plausibility": [f.to_dict() for f in result.plausibility],
     }
+    if result.status in FAILED_STATUSES:
+        # what a failed run computed before failing is not a tracking result: null, never 0
+        for key in NULL_WHEN_FAILED:
+            summary[key] = None
     return summary

@@ -12,7 +12,15 @@ from concic.run.scenario import Scenario
 from concic.run.series import series_columns
 from concic.vehicles import Layout
 
-STATUSES = ("completed", "left_path", "diverged", "interrupted")
+STATUSES = ("completed", "left_path", "implausible", "diverged", "error", "timeout", "interrupted")
+"""completed / left_path: results; implausible: finished outside the models' physics (a wheel
+lifted off, grip or tip-over exceeded: ``concic.run.monitors``); diverged: the simulation
+became non-finite or unstable; error: an exception in a controller, plant or the run's own
+writing (traceback in the run folder); timeout: stopped at a wall-time limit; interrupted:
+SIGINT / SIGTERM."""
+
+FAILED_STATUSES = ("diverged", "error", "timeout")
+"""Runs whose metrics are null: what they computed before failing is not a result."""
 
 
 @dataclass
@@ -52,6 +60,8 @@ class RunResult:
     steps_per_control: int = 1  # physics steps per control step (the plant's)
     summary: dict[str, Any] = field(default_factory=dict)
     run_dir: Path | None = None
+    traceback_text: str | None = None  # an ``error`` run's traceback
+    plausibility: list[Any] = field(default_factory=list)  # monitors' Findings
 
     def signal(self, name: str) -> np.ndarray:
         return self.signals[:, self.signal_names.index(name)]

@@ -23,13 +23,14 @@ import math
 import shutil
 import sys
 import time
+import traceback
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from concic.core.errors import InputError, SimulationError
+from concic.core.errors import InputError, ParameterError, SimulationError
 from concic.core.types import Observation, SteerCommand, signal_names, state_to_row
 from concic.io.provenance import git_revision
 from concic.paths.projection import project_rows
@@ -41,6 +42,7 @@ from concic.run.inputs import (
     speed_range_mps,
 )
 from concic.run.metrics import summarize, travelled_m
+from concic.run.monitors import check_plausibility
 from concic.run.result import RunResult
 from concic.run.scenario import Scenario, build_path, load_scenario
 from concic.run.series import series_columns
@@ -292,6 +294,7 @@ def simulate(
     v0 = init.speed_mps if init.speed_mps is not None else speed_ref.target(0.0, 0.0)
     speed_ref.start(v0)
     status, reason = "completed", "ran the scenario's full duration"
+    error_text = None
     wall0 = time.perf_counter()
     try:
         trace = closed_loop.simulate(
@@ -320,14 +323,17 @@ def simulate(
             reason = f"reached the end of the path at t = {t_stop:.3f} s"
     except SimulationError as err:
         status, reason = "diverged", f"at t = {err.time_s:.4f} s: {err.reason}"
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as err:
         status = "interrupted"
-        reason = f"interrupted by the user at t = {buf.time[buf.rows - 1]:.3f} s"
+        by = getattr(err, "by", "the user")  # concic.core.errors.Terminated names its signal
+        reason = f"interrupted by {by} at t = {buf.time[buf.rows - 1]:.3f} s"
     except InputError:
         raise
     except Exception as err:  # a controller or plant bug mid-run: keep what was computed
-        status = "diverged"
-        reason = f"at t = {buf.time[buf.rows - 1]:.4f} s: {type(err).__name__}: {err}"
+        status = "error"
+        first = str(err).splitlines()[0] if str(err) else ""
+        reason = f"at t = {buf.time[buf.rows - 1]:.4f} s: {type(err).__name__}: {first}"
+        error_text = traceback.format_exc()
     finally:
         bar.close()
     wall = time.perf_counter() - wall0
@@ -368,7 +374,11 @@ def simulate(
         travelled_m=travelled,
         wall_time_s=wall,
         steps_per_control=n_sub,
+        traceback_text=error_text,
     )
+    result.plausibility = check_plausibility(result.time_s, result.signals, names, vehicle)
+    if result.plausibility and status in ("completed", "left_path"):
+        result.status, result.reason = "implausible", result.plausibility[0].message
     result.summary = summarize(result, revision)
     return result
 
@@ -379,14 +389,19 @@ def simulate(
 def _new_run_dir(root: Path, name: str) -> Path:
     stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
     base = root / name
-    base.mkdir(parents=True, exist_ok=True)
-    for i in range(1000):
-        candidate = base / (stamp if i == 0 else f"{stamp}-{i}")
-        try:
-            candidate.mkdir()
-            return candidate
-        except FileExistsError:
-            continue
+    try:
+        base.mkdir(parents=True, exist_ok=True)
+        for i in range(1000):
+            candidate = base / (stamp if i == 0 else f"{stamp}-{i}")
+            try:
+                candidate.mkdir()
+                return candidate
+            except FileExistsError:
+                continue
+    except OSError as err:  # /proc/x, a read-only or full file system
+        raise ParameterError(
+            "out_dir", f"cannot create a run folder in {root}: {err.strerror or err}"
+        ) from None
     raise InputError(str(base), "output_dir", "could not create a fresh run folder")
 
 
@@ -447,23 +462,86 @@ def run_scenario(
         finally:
             if recorder is not None:
                 recorder.close()
-    except InputError:
-        # a refusal found only when the run starts (e.g. a controller's reset): leave nothing
+    except KeyboardInterrupt as err:
+        # Ctrl-C / SIGTERM while the run was being set up (compiling, resetting): the folder
+        # exists, so it says what happened
+        _write_stub_summary(
+            run_dir,
+            scenario,
+            f"interrupted by {getattr(err, 'by', 'the user')} before the simulation started",
+            revision,
+        )
+        raise
+    except (InputError, OSError) as err:
+        # a refusal found only when the run starts (e.g. a controller's reset), or a folder
+        # that cannot take the run's first files: leave nothing
         shutil.rmtree(run_dir, ignore_errors=True)
         for folder in created:
             _remove_if_empty(folder)
+        if isinstance(err, OSError):
+            raise ParameterError(
+                "out_dir", f"cannot write the run folder {run_dir}: {err.strerror or err}"
+            ) from None
         raise
     result.run_dir = run_dir
     if recorder is not None:
         recorder_path = run_dir / "run.rrd"
         result.summary["recording"] = str(recorder_path)
-    write_summary(result)
-    if figures:
-        from concic.io.figures import write_figures
-
-        result.summary["figures"] = [str(p) for p in write_figures(result, run_dir)]
+    try:
+        if result.traceback_text is not None:
+            trace_path = run_dir / "traceback.txt"
+            trace_path.write_text(result.traceback_text)
+            result.summary["traceback"] = str(trace_path)
         write_summary(result)
+        if figures:
+            from concic.io.figures import write_figures
+
+            try:
+                result.summary["figures"] = [str(p) for p in write_figures(result, run_dir)]
+            except KeyboardInterrupt as err:
+                # the run itself finished; say so, and that its figures did not
+                by = getattr(err, "by", "the user")
+                result.summary["status"] = result.status = "interrupted"
+                result.summary["reason"] = result.reason = (
+                    f"interrupted by {by} while drawing the figures ({result.reason})"
+                )
+                write_summary(result)
+                raise
+            write_summary(result)
+    except OSError as err:
+        # a full disk or a folder that went away: the run is an error, told in one line;
+        # whatever was already written (the recording, an earlier summary) stays readable
+        result.status = "error"
+        result.reason = f"could not write the run folder {run_dir}: {err.strerror or err}"
+        result.summary.update(status=result.status, reason=result.reason)
+        try:
+            write_summary(result)
+        except OSError:
+            pass
     return result
+
+
+def _write_stub_summary(run_dir: Path, scenario: Scenario, reason: str, revision) -> None:
+    """The summary of a run that never produced a row: its status, reason and provenance."""
+    import json
+
+    import concic
+
+    stub = {
+        "scenario": scenario.name,
+        "status": "interrupted",
+        "reason": reason,
+        "end_time_s": 0.0,
+        "plant": scenario.plant,
+        "controller": scenario.controller.name,
+        "vehicle": scenario.vehicle.name,
+        "concic_version": concic.__version__,
+        "git_revision": revision,
+    }
+    try:
+        (run_dir / "summary.json").write_text(json.dumps(stub, indent=2) + "\n")
+    except OSError:
+        pass
 
 
 def _remove_if_empty(folder: Path) -> None:

@@ -2,8 +2,11 @@
 
 Exit status: 0 when the run completed or left the path (both are results),
 2 for a refused scenario (nothing is written), 3 when the simulation diverged
-or failed mid-run, 130 when interrupted; the last two still leave a readable
-recording and a summary saying when and why.
+or finished implausibly (a wheel lifted off, grip or tip-over exceeded), 4 for an
+error (an exception in a controller or plant, or a run folder that cannot be
+written; the traceback is in the run folder), 130 when interrupted (Ctrl-C, or
+SIGTERM / SIGHUP: the summary names the signal); all but 2 still leave a
+readable recording and a summary saying when and why.
 """
 
 from __future__ import annotations
@@ -19,7 +22,15 @@ from concic.cli.commands.common import (
     print_json,
 )
 
-EXIT_FOR_STATUS = {"completed": 0, "left_path": 0, "diverged": 3, "interrupted": 130}
+EXIT_FOR_STATUS = {
+    "completed": 0,
+    "left_path": 0,
+    "implausible": 3,
+    "diverged": 3,
+    "error": 4,
+    "timeout": 5,
+    "interrupted": 130,
+}
 
 
 def add_run_options(p: argparse.ArgumentParser, *, out_default: str | None) -> None:
@@ -82,6 +93,8 @@ def execute(scenario: Any, args: argparse.Namespace, note: str | None = None) ->
         print(format_summary(summary))
         if note:
             print(f"note: {note}")
+        if "traceback" in summary:
+            print(f"traceback: {summary['traceback']}", file=sys.stderr)
         print(f"wrote {result.run_dir}/")
         print(f"replay: concic replay {result.run_dir}")
     return EXIT_FOR_STATUS[result.status]

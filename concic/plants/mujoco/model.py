@@ -275,6 +275,11 @@ def build_spec(vehicle: Vehicle, physics_dt_s: float = 0.001) -> tuple[mujoco.Mj
         g.size = half
         # shell centred at the CG height: it reaches the floor only if the body rolls over
         g.pos = np.array([0.0, 0.0, h_roll])
+    # the templates' home keyframe holds one activation per lagged steer servo; a lag-free
+    # vehicle (steer_lag_s = 0) has none, and a keyframe of the wrong act size will not compile
+    n_act = sum(a.dyntype != mujoco.mjtDyn.mjDYN_NONE for a in spec.actuators)
+    for key in spec.keys:
+        key.act = np.zeros(n_act)
     _equalise_contact_compliance(spec, designs)
     return spec, designs
 
