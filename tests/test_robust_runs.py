@@ -185,3 +185,34 @@ def test_sigterm_leaves_a_summary_saying_so(tmp_path: Path, delay_s: float):
     (run_dir,) = list(out.glob("*/*"))
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["status"] == "interrupted" and "SIGTERM" in summary["reason"]
+
+
+def test_a_full_disk_ends_the_run_as_an_error_in_one_line(tmp_path: Path):
+    """A 400 kB tmpfs (in a private mount namespace: `unshare -rm`) fills up mid-recording:
+    exit 4, the reason says so, no half-written summary is left, the CLI does not crash."""
+    import shutil
+
+    if shutil.which("unshare") is None:
+        raise AssertionError("util-linux's unshare is needed for the full-disk test")
+    scen = tmp_path / "disk.toml"
+    scen.write_text(
+        'name = "disk"\nplant = "kinematic"\n[vehicle]\npreset = "concic3"\n'
+        '[path]\nshape = "circle"\nradius_m = 3.0\n[controller]\nname = "lqr"\n'
+        "[simulation]\nduration_s = 60.0\n"
+    )
+    mnt, copy = tmp_path / "mnt", tmp_path / "copy"
+    mnt.mkdir()
+    script = (
+        f"mount -t tmpfs -o size=400k tmpfs {mnt} && "
+        f"{sys.executable} -m concic.cli run {scen} --out {mnt} --no-figures; rc=$?; "
+        f"cp -r {mnt} {copy}; exit $rc"
+    )
+    proc = subprocess.run(
+        ["unshare", "-rm", "sh", "-c", script], capture_output=True, text=True, timeout=300
+    )
+    assert proc.returncode == 4, proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert "no space left on device" in proc.stdout.lower()
+    (run_dir,) = list((copy / "disk").iterdir())
+    assert not list(run_dir.glob("*.tmp"))
+    assert (run_dir / "scenario.toml").is_file()

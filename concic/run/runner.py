@@ -460,8 +460,15 @@ def run_scenario(
                 revision=revision,
             )
         finally:
+            recording_failure = None
             if recorder is not None:
-                recorder.close()
+                try:
+                    recorder.close()
+                except RuntimeError as err:  # rerun's file writer died: a full disk, mostly
+                    recording_failure = _recording_failure(run_dir, err)
+        if recording_failure is not None:
+            result.status, result.reason = "error", recording_failure
+            result.summary.update(status=result.status, reason=result.reason)
     except KeyboardInterrupt as err:
         # Ctrl-C / SIGTERM while the run was being set up (compiling, resetting): the folder
         # exists, so it says what happened
@@ -519,6 +526,17 @@ def run_scenario(
         except OSError:
             pass
     return result
+
+
+def _recording_failure(run_dir: Path, err: Exception) -> str:
+    """One line for a recording that could not be written to the end."""
+    why = str(err).splitlines()[0] if str(err) else type(err).__name__
+    try:
+        if shutil.disk_usage(run_dir).free == 0:
+            why = "no space left on the device"
+    except OSError:
+        pass
+    return f"could not write the recording {run_dir / 'run.rrd'} to the end: {why}"
 
 
 def _write_stub_summary(run_dir: Path, scenario: Scenario, reason: str, revision) -> None:
@@ -601,8 +619,12 @@ def write_summary(result: RunResult) -> Path:
     out["vehicle_parameters"] = result.scenario.vehicle.to_dict(derived=True)
     path = result.run_dir / "summary.json"
     tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(out, indent=2, default=_json_default) + "\n")
-    tmp.replace(path)  # never leave a half-written summary
+    try:
+        tmp.write_text(json.dumps(out, indent=2, default=_json_default) + "\n")
+        tmp.replace(path)  # never leave a half-written summary
+    except OSError:
+        tmp.unlink(missing_ok=True)
+        raise
     return path
 
 
