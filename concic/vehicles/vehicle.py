@@ -9,8 +9,8 @@ bicycle models (4.37)-(4.38).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from enum import StrEnum
@@ -18,6 +18,16 @@ from pathlib import Path
 from typing import Any
 
 from concic.core.errors import InputError, ParameterError
+from concic.core.schema import (
+    MAX_NAME_BYTES,
+    REQUIRED,
+    FieldSpec,
+    field_specs,
+    model_for,
+    read_toml,
+    spec,
+    validate,
+)
 from concic.core.units import GRAVITY_MPS2
 
 
@@ -49,6 +59,17 @@ class WheelSpec:
     caster: bool  # passive swivel with trail
 
 
+_MASS = dict(low=0.0, high=1e6, low_inclusive=False)
+_INERTIA = dict(low=0.0, high=1e8, low_inclusive=False)
+_LENGTH = dict(low=1e-3, high=100.0)
+_ARM = dict(low=0.0, high=100.0)
+_WHEEL = dict(low=0.01, high=10.0)  # 1 cm: the smallest caster wheel
+_STIFFNESS = dict(low=0.0, high=1e8, low_inclusive=False)
+_SPEED = dict(low=0.0, high=100.0, low_inclusive=False)
+_NAME = dict(max_bytes=MAX_NAME_BYTES, name_like=True)
+_LAYOUTS = tuple(str(layout) for layout in Layout)
+
+
 @dataclass(frozen=True)
 class Vehicle:
     """Parameters of one vehicle; SI units, names as in vehicles.md.
@@ -61,39 +82,63 @@ class Vehicle:
     half track of the fixed (rear) axle and of both axles respectively.
     """
 
-    name: str
-    layout: Layout
-    mass_kg: float
-    sprung_mass_kg: float
-    yaw_inertia_kgm2: float
-    roll_inertia_kgm2: float
-    cg_to_front_m: float
-    cg_to_rear_m: float
-    roll_arm_m: float
-    cg_height_m: float
-    half_track_m: float
-    cornering_stiffness_front_n_per_rad: float
-    cornering_stiffness_rear_n_per_rad: float
-    roll_stiffness_nm_per_rad: float
-    roll_damping_nms_per_rad: float
-    wheel_radius_m: float
-    wheel_inertia_kgm2: float
-    rolling_resistance: float
-    steer_lag_s: float
-    max_steer_rad: float
+    # Each field is declared once (concic.core.schema.spec): default, range, meaning; the
+    # unit comes from the name. Bounds beyond "> 0" are physical: 1 mm is the smallest length
+    # a part has (below it the tyre and roll terms divide by ~0), 100 m the largest vehicle
+    # dimension, 1e6 kg the heaviest (mining trucks are 6e5 kg), 100 m/s the fastest road speed.
+    name: str = spec(REQUIRED, "name shown in summaries and tables", kind="string", **_NAME)
+    layout: Layout = spec(REQUIRED, "wheel layout", choices=_LAYOUTS)
+    mass_kg: float = spec(REQUIRED, "total mass M", **_MASS)
+    sprung_mass_kg: float = spec(REQUIRED, "sprung (rolling) mass M_s, <= mass_kg", **_MASS)
+    yaw_inertia_kgm2: float = spec(REQUIRED, "yaw moment of inertia I_z about the CG", **_INERTIA)
+    roll_inertia_kgm2: float = spec(REQUIRED, "roll inertia I_x about the roll axis", **_INERTIA)
+    cg_to_front_m: float = spec(REQUIRED, "CG to front axle (fore unit) a", **_LENGTH)
+    cg_to_rear_m: float = spec(REQUIRED, "CG to rear axle (aft unit) b", **_LENGTH)
+    roll_arm_m: float = spec(REQUIRED, "sprung CG height above the roll axis h", **_ARM)
+    cg_height_m: float = spec(REQUIRED, "CG height above the ground", **_LENGTH)
+    half_track_m: float = spec(REQUIRED, "half track d (see layout notes)", **_LENGTH)
+    cornering_stiffness_front_n_per_rad: float = spec(
+        REQUIRED, "cornering stiffness C_f of the front axle (per unit)", **_STIFFNESS
+    )
+    cornering_stiffness_rear_n_per_rad: float = spec(
+        REQUIRED, "cornering stiffness C_r of the rear axle (per unit)", **_STIFFNESS
+    )
+    roll_stiffness_nm_per_rad: float = spec(
+        REQUIRED, "roll stiffness K_phi, > M_s g h", **_STIFFNESS
+    )
+    roll_damping_nms_per_rad: float = spec(REQUIRED, "roll damping C_phi", low=0.0, high=1e8)
+    wheel_radius_m: float = spec(REQUIRED, "radius of the steer-drive wheels", **_WHEEL)
+    wheel_inertia_kgm2: float = spec(
+        REQUIRED, "spin inertia of one drive wheel", low=1e-6, high=1e4
+    )
+    rolling_resistance: float = spec(
+        REQUIRED, "rolling-resistance coefficient", low=0.0, high=1.0, high_inclusive=False
+    )
+    steer_lag_s: float = spec(
+        REQUIRED, "first-order steering lag time constant", low=0.0, high=10.0
+    )
+    max_steer_rad: float = spec(
+        REQUIRED, "steer limit", low=0.0, high=math.pi / 2, low_inclusive=False,
+        high_inclusive=False,
+    )  # fmt: skip
     # Layout geometry and limits (optional in files; defaults are CONCIC III's).
-    caster_x_m: float = 0.0
-    caster_wheel_radius_m: float = 0.05
-    caster_trail_m: float = 0.03
-    caster_cornering_stiffness_n_per_rad: float = 200.0
-    tyre_friction_coefficient: float = 0.8
-    body_length_m: float = 1.0
-    body_width_m: float = 0.65
-    body_height_m: float = 0.5
-    nominal_speed_mps: float = 1.0
-    max_speed_mps: float = 2.0
-    assumed: bool = False
-    note: str = ""
+    caster_x_m: float = spec(0.0, "x of the side casters (double_steer)", low=-100.0, high=100.0)
+    caster_wheel_radius_m: float = spec(0.05, "caster wheel radius", **_WHEEL)
+    caster_trail_m: float = spec(0.03, "caster trail", low=0.0, high=10.0)
+    caster_cornering_stiffness_n_per_rad: float = spec(
+        200.0, "cornering stiffness of one caster wheel", **_STIFFNESS
+    )
+    tyre_friction_coefficient: float = spec(
+        0.8, "tyre-road friction coefficient mu (racing slicks reach ~2)", low=0.0, high=3.0,
+        low_inclusive=False,
+    )  # fmt: skip
+    body_length_m: float = spec(1.0, "body length (MuJoCo geometry, figures)", **_LENGTH)
+    body_width_m: float = spec(0.65, "body width", **_LENGTH)
+    body_height_m: float = spec(0.5, "body height", **_LENGTH)
+    nominal_speed_mps: float = spec(1.0, "typical operating speed", **_SPEED)
+    max_speed_mps: float = spec(2.0, "top speed, >= nominal_speed_mps", **_SPEED)
+    assumed: bool = spec(False, "true when the parameter set is assumed, not measured")
+    note: str = spec("", "free text", max_bytes=4096)
 
     def __post_init__(self) -> None:
         check_vehicle(self, source=f"vehicle {self.name!r}")
@@ -248,68 +293,77 @@ _Range = tuple[float | None, float | None, bool, bool]  # low, high, low inclusi
 _POSITIVE: _Range = (0.0, None, False, False)
 _NON_NEGATIVE: _Range = (0.0, None, True, False)
 
-_RANGES: dict[str, _Range] = {
-    "mass_kg": _POSITIVE,
-    "sprung_mass_kg": _POSITIVE,
-    "yaw_inertia_kgm2": _POSITIVE,
-    "roll_inertia_kgm2": _POSITIVE,
-    "cg_to_front_m": _POSITIVE,
-    "cg_to_rear_m": _POSITIVE,
-    "roll_arm_m": _NON_NEGATIVE,
-    "cg_height_m": _POSITIVE,
-    "half_track_m": _POSITIVE,
-    "cornering_stiffness_front_n_per_rad": _POSITIVE,
-    "cornering_stiffness_rear_n_per_rad": _POSITIVE,
-    "roll_stiffness_nm_per_rad": _POSITIVE,
-    "roll_damping_nms_per_rad": _NON_NEGATIVE,
-    "wheel_radius_m": _POSITIVE,
-    "wheel_inertia_kgm2": _POSITIVE,
-    "rolling_resistance": (0.0, 1.0, True, False),
-    "steer_lag_s": _NON_NEGATIVE,
-    "max_steer_rad": (0.0, math.pi / 2, False, False),
-    "caster_x_m": (None, None, True, True),
-    "caster_wheel_radius_m": _POSITIVE,
-    "caster_trail_m": _NON_NEGATIVE,
-    "caster_cornering_stiffness_n_per_rad": _POSITIVE,
-    "tyre_friction_coefficient": _POSITIVE,
-    "body_length_m": _POSITIVE,
-    "body_width_m": _POSITIVE,
-    "body_height_m": _POSITIVE,
-    "nominal_speed_mps": _POSITIVE,
-    "max_speed_mps": _POSITIVE,
-}
-
-_STRING_FIELDS = {"name", "note"}
-_BOOL_FIELDS = {"assumed"}
+_RANGES: dict[str, _Range] = {}
+"""Ranges of fields declared without ``spec`` (the older style: a plain dataclass field plus
+an entry here). Still honoured; moving the range into ``spec(...)`` on the field adds the
+meaning the generated reference shows."""
 
 
-def _describe(rng: _Range) -> str:
-    low, high, low_inc, high_inc = rng
-    parts = []
-    if low is not None:
-        parts.append(f"{'>=' if low_inc else '>'} {low:g}")
-    if high is not None:
-        parts.append(f"{'<=' if high_inc else '<'} {high:g}")
-    return "a finite number " + " and ".join(parts) if parts else "a finite number"
+def _undeclared(name: str, annotation: Any, default: Any) -> FieldSpec:
+    """The FieldSpec of a field declared without ``spec``: from _RANGES or its type."""
+    if name in _RANGES:
+        low, high, low_inc, high_inc = _RANGES[name]
+        return FieldSpec("number", default, low, high, low_inc, high_inc)
+    text = str(annotation)
+    if text == "bool" or isinstance(default, bool):
+        return FieldSpec("bool", default)
+    if text == "str" or isinstance(default, str):
+        return FieldSpec("string", default)
+    return FieldSpec("number", default)
 
 
-def _in_range(value: float, rng: _Range) -> bool:
-    low, high, low_inc, high_inc = rng
-    if not math.isfinite(value):
-        return False
-    if low is not None and (value < low or (value == low and not low_inc)):
-        return False
-    return not (high is not None and (value > high or (value == high and not high_inc)))
+@functools.cache
+def vehicle_fields() -> dict[str, FieldSpec]:
+    """Every Vehicle field's declaration, in field order (the schema, docs and checks use it)."""
+    fallback = {
+        f.name: _undeclared(f.name, f.type, f.default)
+        for f in fields(Vehicle)
+        if "concic_schema" not in f.metadata
+    }
+    return field_specs(Vehicle, fallback)
+
+
+@functools.cache
+def _vehicle_model() -> Any:
+    return model_for("Vehicle", vehicle_fields())
+
+
+@functools.cache
+def vehicle_file_fields() -> dict[str, FieldSpec]:
+    """A vehicle file's fields: ``base`` (a preset) and every Vehicle field, each optional."""
+    base = FieldSpec(
+        "choice",
+        default=None,
+        choices=tuple(PRESETS),
+        optional=True,
+        doc="preset the file starts from; the fields given replace the preset's",
+    )
+    return {"base": base, **vehicle_fields()}
+
+
+@functools.cache
+def vehicle_file_model() -> Any:
+    """The pydantic model of a vehicle file (``concic schema vehicle``)."""
+    return model_for(
+        "VehicleFile",
+        vehicle_file_fields(),
+        all_optional=True,
+        doc="A concic vehicle file: every field, or base = <preset> plus the fields it changes.",
+    )
+
+
+@functools.cache
+def _overrides_model() -> Any:
+    return model_for("VehicleOverrides", vehicle_fields(), all_optional=True)
 
 
 def check_vehicle(vehicle: Vehicle, source: str) -> None:
     """Refuse physically impossible parameter sets with an InputError naming the field."""
-    for name, rng in _RANGES.items():
-        value = getattr(vehicle, name)
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise InputError(source, name, f"must be a number, got {type(value).__name__}")
-        if not _in_range(float(value), rng):
-            raise InputError(source, name, f"must be {_describe(rng)}, got {value!r}")
+    specs = vehicle_fields()
+    values = {name: getattr(vehicle, name) for name in specs}
+    if isinstance(values["layout"], Layout):
+        values["layout"] = str(values["layout"])
+    validate(_vehicle_model(), values, source, specs=specs)
     if not isinstance(vehicle.layout, Layout):
         raise InputError(source, "layout", f"must be one of {', '.join(Layout)}")
     if vehicle.sprung_mass_kg > vehicle.mass_kg:
@@ -443,44 +497,28 @@ PRESETS: Mapping[str, Vehicle] = dict(_presets())
 
 _FIELD_TYPES = {f.name: f for f in fields(Vehicle)}
 
+MODIFIED_SUFFIX = " (modified)"
+"""Appended to a vehicle's name when overrides change it (and do not rename it), so summaries
+and tables never show a changed vehicle under its preset's name."""
 
-def _coerce(source: str, name: str, value: Any) -> Any:
-    if name == "layout":
-        if not isinstance(value, str) or value not in set(Layout):
-            raise InputError(source, name, f"must be one of {', '.join(Layout)}, got {value!r}")
-        return Layout(value)
-    if name in _STRING_FIELDS:
-        if not isinstance(value, str):
-            raise InputError(source, name, f"must be a string, got {type(value).__name__}")
-        return value
-    if name in _BOOL_FIELDS:
-        if not isinstance(value, bool):
-            raise InputError(source, name, f"must be true or false, got {value!r}")
-        return value
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        got = f"{type(value).__name__} {value!r}"
-        raise InputError(source, name, f"must be {_describe(_RANGES[name])}, got {got}")
-    return float(value)
+
+def _typed(values: Mapping[str, Any]) -> dict[str, Any]:
+    out = dict(values)
+    if "layout" in out and out["layout"] is not None:
+        out["layout"] = Layout(out["layout"])
+    return out
 
 
 def vehicle_from_mapping(data: Mapping[str, Any], source: str) -> Vehicle:
     """Build a Vehicle from file-style data: every field, or ``base`` plus overrides."""
-    data = dict(data)
-    unknown = sorted(set(data) - set(_FIELD_TYPES) - {"base"})
-    if unknown:
-        raise InputError(
-            source, unknown[0], "unknown field; allowed: base, " + ", ".join(_FIELD_TYPES)
-        )
+    checked = validate(vehicle_file_model(), data, source, specs=vehicle_file_fields())
     values: dict[str, Any] = {}
-    if "base" in data:
-        base = data.pop("base")
-        if not isinstance(base, str) or base not in PRESETS:
-            raise InputError(source, "base", f"must be one of {', '.join(PRESETS)}, got {base!r}")
+    base = checked.pop("base", None)
+    if base is not None:
         values = {f: getattr(PRESETS[base], f) for f in _FIELD_TYPES}
         values["assumed"] = False
         values["note"] = f"based on {base}"
-    for name, value in data.items():
-        values[name] = _coerce(source, name, value)
+    values.update(_typed(checked))
     required = [f.name for f in fields(Vehicle) if f.default is dataclasses.MISSING]
     missing = [name for name in required if name not in values]
     if missing:
@@ -495,23 +533,15 @@ def vehicle_from_mapping(data: Mapping[str, Any], source: str) -> Vehicle:
 
 
 def load_vehicle_file(path: str | Path) -> Vehicle:
-    path = Path(path)
-    try:
-        with path.open("rb") as fh:
-            data = tomllib.load(fh)
-    except FileNotFoundError:
-        raise InputError(str(path), "file", "no such file") from None
-    except OSError as err:  # a directory, no permission, ...: still one line, no traceback
-        raise InputError(str(path), "file", f"cannot be read ({err.strerror or err})") from None
-    except UnicodeDecodeError as err:
-        raise InputError(str(path), "toml", f"not UTF-8 text ({err.reason})") from None
-    except tomllib.TOMLDecodeError as err:
-        raise InputError(str(path), "toml", f"not valid TOML ({err})") from None
+    data = read_toml(path, "vehicle file")
     return vehicle_from_mapping(data, source=str(path))
 
 
 def resolve_vehicle(spec: str, overrides: Mapping[str, Any] | None = None) -> Vehicle:
-    """A preset name or a vehicle file path, with optional field overrides."""
+    """A preset name or a vehicle file path, with optional field overrides.
+
+    Overrides that change the vehicle without naming it append ``MODIFIED_SUFFIX`` to its name.
+    """
     if spec in PRESETS:
         vehicle = PRESETS[spec]
         source = f"preset {spec}"
@@ -523,13 +553,16 @@ def resolve_vehicle(spec: str, overrides: Mapping[str, Any] | None = None) -> Ve
         message = f"unknown preset or file {spec!r}; presets: {presets}"
         raise ParameterError("vehicle", message)
     if overrides:
+        checked = validate(_overrides_model(), overrides, source, specs=vehicle_fields())
         values = {f: getattr(vehicle, f) for f in _FIELD_TYPES}
-        unknown = sorted(set(overrides) - set(_FIELD_TYPES))
-        if unknown:
-            allowed = ", ".join(_FIELD_TYPES)
-            raise InputError(source, unknown[0], "unknown field; allowed: " + allowed)
-        for name, value in overrides.items():
-            values[name] = _coerce(source, name, value)
+        changed = any(values[k] != v for k, v in _typed(checked).items())
+        values.update(_typed(checked))
+        if changed and "name" not in checked:
+            renamed = vehicle.name + MODIFIED_SUFFIX
+            if len(renamed.encode()) <= MAX_NAME_BYTES and not vehicle.name.endswith(
+                MODIFIED_SUFFIX
+            ):
+                values["name"] = renamed
         try:
             vehicle = Vehicle(**values)
         except InputError as err:
