@@ -10,12 +10,12 @@ the registry can build them from a scenario's table and refuse bad values.
 
 from __future__ import annotations
 
-import math
-from collections.abc import Mapping
-from dataclasses import MISSING, dataclass, field, fields
+from dataclasses import MISSING, dataclass, fields
+from functools import cache
 from typing import Any, Protocol, runtime_checkable
 
 from concic.core.errors import InputError
+from concic.core.schema import FieldSpec, field_specs, model_for, spec, validate
 from concic.core.types import Command, Observation, SteerCommand
 from concic.paths.base import Path
 from concic.vehicles import Layout, Vehicle
@@ -40,28 +40,25 @@ def param(
     low_inclusive: bool = True,
     choices: tuple[Any, ...] | None = None,
 ):
-    """A parameter field: its default, what it means (with units) and its allowed range."""
-    meta = {
-        "doc": doc,
-        "low": low,
-        "high": high,
-        "low_inclusive": low_inclusive,
-        "choices": choices,
-    }
-    return field(default=default, metadata=meta)
+    """A parameter field: its default, what it means (with units) and its allowed range.
+
+    The declaration is the schema's (``concic.core.schema.spec``): the same rule set and
+    wording as scenario and vehicle files, the JSON Schema and ``concic controllers``.
+    """
+    return spec(
+        default, doc, low=low, high=high, low_inclusive=low_inclusive, choices=choices or ()
+    )
 
 
-def _allowed(meta: Mapping[str, Any]) -> str:
-    if "doc" not in meta:
-        return "see the controller's documentation"
-    if meta["choices"]:
-        return "one of " + ", ".join(map(str, meta["choices"]))
-    parts = []
-    if meta["low"] is not None:
-        parts.append(f"{'>=' if meta['low_inclusive'] else '>'} {meta['low']:g}")
-    if meta["high"] is not None:
-        parts.append(f"<= {meta['high']:g}")
-    return "a finite number" + (" " + " and ".join(parts) if parts else "")
+@cache
+def params_fields(cls: type) -> dict[str, FieldSpec]:
+    """Name -> declaration of a Params class's declared fields."""
+    return field_specs(cls)
+
+
+@cache
+def _params_model(cls: type) -> Any:
+    return model_for(cls.__name__, params_fields(cls))
 
 
 @dataclass(frozen=True)
@@ -70,36 +67,17 @@ class Params:
 
     def __post_init__(self) -> None:
         source = f"controller parameters {type(self).__name__}"
-        for f in fields(self):
-            meta = f.metadata
-            if "doc" not in meta:
-                continue
-            value = getattr(self, f.name)
-            if meta["choices"]:
-                if value not in meta["choices"]:
-                    raise InputError(source, f.name, f"must be {_allowed(meta)}, got {value!r}")
-                continue
-            if isinstance(f.default, bool):
-                if not isinstance(value, bool):
-                    raise InputError(source, f.name, f"must be true or false, got {value!r}")
-                continue
-            if value is None and f.default is None:
-                continue
-            ok = isinstance(value, int | float) and not isinstance(value, bool)
-            ok = ok and math.isfinite(value)
-            if ok and meta["low"] is not None:
-                ok = value >= meta["low"] if meta["low_inclusive"] else value > meta["low"]
-            if ok and meta["high"] is not None:
-                ok = value <= meta["high"]
-            if not ok:
-                raise InputError(source, f.name, f"must be {_allowed(meta)}, got {value!r}")
+        specs = params_fields(type(self))
+        if specs:
+            values = {name: getattr(self, name) for name in specs}
+            validate(_params_model(type(self)), values, source, specs=specs)
 
     @classmethod
     def from_mapping(cls, data: dict[str, Any] | None, source: str):
         """Build from a scenario table, naming ``source`` in any refusal."""
         data = dict(data or {})
         names = [f.name for f in fields(cls)]
-        unknown = sorted(set(data) - set(names))
+        unknown = sorted(set(data) - set(names), key=str)
         if unknown:
             raise InputError(source, unknown[0], f"unknown parameter; allowed: {', '.join(names)}")
         try:
@@ -111,11 +89,13 @@ class Params:
     def describe(cls) -> dict[str, str]:
         """Parameter name -> 'meaning (default ..., allowed ...)' for help texts."""
         out = {}
+        specs = params_fields(cls)
         for f in fields(cls):
             default = f.default if f.default is not MISSING else "required"
-            out[f.name] = (
-                f"{f.metadata.get('doc', '')} (default {default!r}; {_allowed(f.metadata)})"
-            )
+            fs = specs.get(f.name)
+            allowed = fs.allowed() if fs else "see the controller's documentation"
+            doc = fs.doc if fs else ""
+            out[f.name] = f"{doc} (default {default!r}; {allowed})"
         return out
 
 

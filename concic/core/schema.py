@@ -32,7 +32,13 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model
 
 from concic.core.errors import InputError
 
-REQUIRED: Any = dataclasses.MISSING
+
+class _Required:
+    def __repr__(self) -> str:
+        return "required"
+
+
+REQUIRED: Any = _Required()
 """The default of a field the file must give."""
 
 SCHEMA_KEY = "concic_schema"
@@ -49,12 +55,14 @@ _UNITS: tuple[tuple[str, str], ...] = (
     ("_nms_per_rad", "N m s/rad"),
     ("_nm_per_rad", "N m/rad"),
     ("_n_per_rad", "N/rad"),
+    ("_rad_per_m", "rad/m"),
+    ("_per_ms", "1/(m s)"),
     ("_per_m", "1/m"),
+    ("_per_s", "1/s"),
     ("_kgm2", "kg m^2"),
     ("_mps2", "m/s^2"),
     ("_mps", "m/s"),
     ("_radps", "rad/s"),
-    ("_rad_per_m", "rad/m"),
     ("_deg", "deg"),
     ("_rad", "rad"),
     ("_kg", "kg"),
@@ -163,6 +171,12 @@ def spec(
             kind = "bool"
         elif isinstance(default, str):
             kind = "string"
+        elif isinstance(default, int):
+            kind = "integer"
+        elif isinstance(default, tuple | list):
+            kind = "list"
+        elif isinstance(default, dict):
+            kind = "table"
         else:
             kind = "number"
     fs = FieldSpec(
@@ -198,6 +212,8 @@ def field_specs(cls: type, fallback: Mapping[str, FieldSpec] | None = None) -> d
             continue
         if f.default is not dataclasses.MISSING and fs.default is REQUIRED:
             fs = dataclasses.replace(fs, default=f.default)
+        if fs.kind == "integer" and str(f.type).startswith("float"):
+            fs = dataclasses.replace(fs, kind="number")  # a float field with a whole default
         out[f.name] = fs
     return out
 
@@ -341,7 +357,7 @@ def validate(
     if non_str:
         raise InputError(source, where, f"keys must be strings, got {show(non_str[0])}")
     try:
-        checked = model.model_validate(dict(data))
+        checked = model.model_validate(plain(data))
     except ValidationError as err:
         e = first_error(err, list(specs))
         loc = [str(p) for p in e["loc"]]

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import csv
 import math
+import os
+import stat
 from pathlib import Path as FilePath
 
 import numpy as np
@@ -20,17 +22,35 @@ from concic.core.errors import InputError
 from concic.paths.base import Path
 from concic.paths.shapes import NODE_SPACING_M, from_parametric
 
+MAX_WAYPOINTS = 100_000
+"""Most rows of a waypoint file: 10 cm apart that is the longest path allowed (10 km); the
+spline fit grows with the count."""
+
 
 def read_waypoints(file: str | FilePath, source: str | None = None) -> np.ndarray:
     """(n, 2) array of waypoints from a CSV file, validated."""
     source = source or str(file)
     try:
-        with open(file, newline="") as fh:
-            rows = [row for row in csv.reader(fh) if row and any(c.strip() for c in row)]
+        if not stat.S_ISREG(os.stat(file).st_mode):
+            # a FIFO or a device would block or never end: refuse before opening
+            raise InputError(source, "waypoints", f"{str(file)!r} is not a regular file")
+        with open(file, newline="", encoding="utf-8") as fh:
+            rows = []
+            for row in csv.reader(fh):
+                if row and any(c.strip() for c in row):
+                    rows.append(row)
+                if len(rows) > MAX_WAYPOINTS + 1:  # + a header
+                    raise InputError(
+                        source, "waypoints", f"more than {MAX_WAYPOINTS} rows; allowed: fewer"
+                    )
     except OSError as err:
         raise InputError(
             source, "waypoints", f"cannot read file {str(file)!r} ({err.strerror})"
         ) from None
+    except UnicodeDecodeError as err:
+        raise InputError(source, "waypoints", f"not UTF-8 text ({err.reason})") from None
+    except csv.Error as err:
+        raise InputError(source, "waypoints", f"not a CSV file ({err})") from None
     if rows and not _is_number(rows[0][0]):
         header = [c.strip() for c in rows[0]]
         if header[:2] != ["x_m", "y_m"] or len(header) != 2:
