@@ -181,7 +181,7 @@ def spec(
             kind = "number"
     fs = FieldSpec(
         kind=kind,
-        default=default if default_factory is None else default_factory(),
+        default=default,
         low=low,
         high=high,
         low_inclusive=low_inclusive,

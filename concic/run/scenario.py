@@ -30,44 +30,72 @@ import dataclasses
 import math
 import tomllib
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields
+from functools import cache
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from concic.core.errors import InputError
+from concic.core.schema import (
+    MAX_NAME_BYTES,
+    REQUIRED,
+    FieldSpec,
+    dumps_toml,
+    field_specs,
+    model_for,
+    plain,
+    read_toml,
+    refusal,
+    show,
+    spec,
+    validate,
+)
 from concic.core.units import GRAVITY_MPS2
 from concic.vehicles import Layout, Vehicle, resolve_vehicle
 
-_REQUIRED = object()
-
 
 def _spec(
-    default: Any = _REQUIRED,
+    default: Any = REQUIRED,
     low: float | None = None,
     high: float | None = None,
     low_inclusive: bool = True,
     high_inclusive: bool = True,
     choices: Sequence[str] = (),
     doc: str = "",
+    kind: str | None = None,
 ) -> Any:
-    """A scenario field with its allowed range, kept in the dataclass metadata."""
-    meta = {
-        "low": low,
-        "high": high,
-        "low_inclusive": low_inclusive,
-        "high_inclusive": high_inclusive,
-        "choices": tuple(choices),
-        "doc": doc,
-        "required": default is _REQUIRED,
-    }
-    if default is _REQUIRED:
-        return field(metadata=meta)
+    """A scenario field declared once (``concic.core.schema.spec``): default, range, meaning."""
+    factory = None
     if isinstance(default, list | dict):
         # a default table is as read-only as one read from the file
-        return field(default_factory=lambda: _freeze(copy.deepcopy(default)), metadata=meta)
-    return field(default=default, metadata=meta)
+        frozen = copy.deepcopy(default)
+        factory = lambda: _freeze(copy.deepcopy(frozen))  # noqa: E731
+    return spec(
+        default,
+        doc,
+        kind=kind,
+        low=low,
+        high=high,
+        low_inclusive=low_inclusive,
+        high_inclusive=high_inclusive,
+        choices=choices,
+        default_factory=factory,
+    )
+
+
+MAX_PROFILE_POINTS = 10_000
+"""Most points in a speed profile (each is interpolated every control step)."""
+
+MAX_PHYSICS_STEPS = 20_000_000
+"""Most physics steps in a run: ~20 us each on MuJoCo makes this about 7 minutes."""
+
+MAX_CONTROL_STEPS = 2_000_000
+"""Most control steps in a run: each keeps a row of ~30 numbers in memory (about 0.5 GB)."""
+
+SPEED_LIMIT_MPS = 60.0
+"""Fastest speed a scenario may ask for (216 km/h; the vehicle's own limit applies too)."""
 
 
 # --- sections ------------------------------------------------------------------------
@@ -83,42 +111,71 @@ class SpeedSpec:
     curvature within ``preview_m`` ahead, rate-limited by the acceleration bounds.
     """
 
-    mode: str = _spec("constant", choices=("constant", "profile", "curvature"))
-    speed_mps: float = _spec(1.0, low=0.0, high=60.0, low_inclusive=False)
-    along: str = _spec("time", choices=("time", "distance"))
-    points: tuple[tuple[float, float], ...] = _spec(())
-    max_speed_mps: float = _spec(2.0, low=0.0, high=60.0, low_inclusive=False)
-    min_speed_mps: float = _spec(0.2, low=0.0, high=60.0, low_inclusive=False)
-    max_lateral_accel_mps2: float = _spec(1.0, low=0.0, high=20.0, low_inclusive=False)
-    max_accel_mps2: float = _spec(1.0, low=0.0, high=20.0, low_inclusive=False)
-    max_decel_mps2: float = _spec(2.0, low=0.0, high=20.0, low_inclusive=False)
-    preview_m: float = _spec(2.0, low=0.0, high=200.0)
+    mode: str = _spec(
+        "constant", choices=("constant", "profile", "curvature"), doc="kind of speed reference"
+    )
+    speed_mps: float = _spec(
+        1.0, low=0.0, high=SPEED_LIMIT_MPS, low_inclusive=False, doc="constant speed"
+    )
+    along: str = _spec(
+        "time", choices=("time", "distance"), doc="profile: points over time or over distance"
+    )
+    points: tuple[tuple[float, float], ...] = _spec(
+        (), doc="profile: [[time_s or distance_m, speed_mps], ...], strictly increasing"
+    )
+    max_speed_mps: float = _spec(
+        2.0, low=0.0, high=SPEED_LIMIT_MPS, low_inclusive=False, doc="curvature: top speed"
+    )
+    min_speed_mps: float = _spec(
+        0.2, low=0.0, high=SPEED_LIMIT_MPS, low_inclusive=False, doc="curvature: floor speed"
+    )
+    max_lateral_accel_mps2: float = _spec(
+        1.0, low=0.0, high=20.0, low_inclusive=False, doc="curvature: V^2 kappa bound"
+    )
+    max_accel_mps2: float = _spec(
+        1.0, low=0.0, high=20.0, low_inclusive=False, doc="curvature: acceleration bound"
+    )
+    max_decel_mps2: float = _spec(
+        2.0, low=0.0, high=20.0, low_inclusive=False, doc="curvature: deceleration bound"
+    )
+    preview_m: float = _spec(
+        2.0, low=0.0, high=200.0, doc="curvature: how far ahead the curvature is read"
+    )
 
 
 @dataclass(frozen=True)
 class InitialSpec:
-    """Initial errors against the path's start (s = 0) and the initial speed."""
+    """Initial errors against the path's start (s = 0) and the initial speed.
+
+    ``heading_error_deg`` (-180 to 180) may be given instead of ``heading_error_rad``.
+    """
 
     offset_m: float = _spec(0.0, low=-10.0, high=10.0, doc="e_d(0), positive left of the path")
-    heading_error_rad: float = _spec(0.0, low=-math.pi, high=math.pi)
-    speed_mps: float | None = _spec(None, low=0.0, high=60.0, doc="default: the speed reference")
+    heading_error_rad: float = _spec(
+        0.0, low=-math.pi, high=math.pi, doc="e_theta(0) (or heading_error_deg)"
+    )
+    speed_mps: float | None = _spec(
+        None, low=0.0, high=SPEED_LIMIT_MPS, doc="initial speed; default: the speed reference"
+    )
 
 
 @dataclass(frozen=True)
 class ControllerSpec:
     """A registry name or ``module:Class``, with the controller's own parameters."""
 
-    name: str = _spec()
-    params: Mapping[str, Any] = _spec({})
+    name: str = _spec(
+        kind="string", doc="registry name (concic controllers) or module:Class of your own"
+    )
+    params: Mapping[str, Any] = _spec({}, doc="the controller's parameters (concic controllers)")
 
 
 @dataclass(frozen=True)
 class ForcePulse:
     """A body-frame lateral force at the CG (positive to the left), on for a while."""
 
-    start_s: float = _spec(low=0.0)
-    duration_s: float = _spec(low=0.0, low_inclusive=False)
-    force_n: float = _spec(low=-1e6, high=1e6)
+    start_s: float = _spec(low=0.0, high=3600.0, doc="when the force starts")
+    duration_s: float = _spec(low=0.0, high=3600.0, low_inclusive=False, doc="how long it acts")
+    force_n: float = _spec(low=-1e6, high=1e6, doc="lateral force, > 0 to the left")
 
 
 @dataclass(frozen=True)
@@ -131,27 +188,43 @@ class DisturbanceSpec:
     control steps.
     """
 
-    pulses: tuple[ForcePulse, ...] = _spec(())
-    side_wind_n: float = _spec(0.0, low=-1e6, high=1e6)
-    side_wind_arm_m: float = _spec(0.0, low=-100.0, high=100.0)
-    steer_offset_rad: float = _spec(0.0, low=-0.5, high=0.5)
-    offset_noise_std_m: float = _spec(0.0, low=0.0, high=10.0)
-    heading_noise_std_rad: float = _spec(0.0, low=0.0, high=1.0)
-    offset_bias_m: float = _spec(0.0, low=-10.0, high=10.0)
-    heading_bias_rad: float = _spec(0.0, low=-1.0, high=1.0)
-    measurement_delay_s: float = _spec(0.0, low=0.0, high=5.0)
+    pulses: tuple[ForcePulse, ...] = _spec(
+        (), doc="[[disturbances.pulses]] tables: start_s, duration_s, force_n"
+    )
+    side_wind_n: float = _spec(0.0, low=-1e6, high=1e6, doc="steady lateral force, > 0 left")
+    side_wind_arm_m: float = _spec(
+        0.0, low=-100.0, high=100.0, doc="where the side wind acts, ahead of the CG"
+    )
+    steer_offset_rad: float = _spec(
+        0.0, low=-0.5, high=0.5, doc="steering misalignment added to every command"
+    )
+    offset_noise_std_m: float = _spec(0.0, low=0.0, high=10.0, doc="noise on the measured e_d")
+    heading_noise_std_rad: float = _spec(
+        0.0, low=0.0, high=1.0, doc="noise on the measured e_theta"
+    )
+    offset_bias_m: float = _spec(0.0, low=-10.0, high=10.0, doc="bias on the measured e_d")
+    heading_bias_rad: float = _spec(0.0, low=-1.0, high=1.0, doc="bias on the measured e_theta")
+    measurement_delay_s: float = _spec(
+        0.0, low=0.0, high=5.0, doc="delay of the measurements, a whole number of control steps"
+    )
 
 
 @dataclass(frozen=True)
 class SimulationSpec:
     """Time steps, duration and when to stop."""
 
-    duration_s: float = _spec(low=0.0, high=3600.0, low_inclusive=False)
-    physics_dt_s: float = _spec(0.001, low=1e-5, high=0.05)
-    control_dt_s: float = _spec(0.01, low=1e-5, high=1.0)
-    stop_at_path_end: bool = _spec(True)
-    max_offset_m: float = _spec(1.0, low=0.0, high=1000.0, low_inclusive=False)
-    record_3d_hz: float = _spec(50.0, low=1.0, high=1000.0)
+    duration_s: float = _spec(low=0.0, high=3600.0, low_inclusive=False, doc="simulated time")
+    physics_dt_s: float = _spec(
+        0.001, low=1e-5, high=0.05, doc="plant step (MuJoCo takes at most 0.01)"
+    )
+    control_dt_s: float = _spec(
+        0.01, low=1e-5, high=1.0, doc="controller period, a whole multiple of physics_dt_s"
+    )
+    stop_at_path_end: bool = _spec(True, doc="stop when the vehicle reaches an open path's end")
+    max_offset_m: float = _spec(
+        1.0, low=0.0, high=1000.0, low_inclusive=False, doc="|e_d| beyond which the run left_path"
+    )
+    record_3d_hz: float = _spec(50.0, low=1.0, high=1000.0, doc="rate of the 3D poses recorded")
 
     @property
     def steps_per_control(self) -> int:
@@ -162,9 +235,11 @@ class SimulationSpec:
 class VehicleSpec:
     """A preset name or a vehicle file, with field overrides."""
 
-    preset: str | None = _spec(None)
-    file: str | None = _spec(None)
-    overrides: Mapping[str, Any] = _spec({})
+    preset: str | None = _spec(None, kind="string", doc="preset name (concic vehicles)")
+    file: str | None = _spec(None, kind="string", doc="vehicle file, relative to the scenario")
+    overrides: Mapping[str, Any] = _spec(
+        {}, doc="vehicle fields changed (the vehicle is then named '<name> (modified)')"
+    )
 
 
 @dataclass(frozen=True)
@@ -221,13 +296,7 @@ class Scenario:
 # --- parsing helpers -----------------------------------------------------------------
 
 
-def _plain(value: Any) -> Any:
-    """Mappings and tuples back to dicts and lists, for TOML and JSON."""
-    if isinstance(value, Mapping):
-        return {k: _plain(v) for k, v in value.items()}
-    if isinstance(value, tuple | list):
-        return [_plain(v) for v in value]
-    return value
+_plain = plain
 
 
 def _section_dict(section: Any) -> dict[str, Any]:
@@ -244,81 +313,54 @@ def _section_dict(section: Any) -> dict[str, Any]:
     return out
 
 
-def _describe_range(meta: Mapping[str, Any]) -> str:
-    parts = []
-    if meta["low"] is not None:
-        parts.append(f"{'>=' if meta['low_inclusive'] else '>'} {meta['low']:g}")
-    if meta["high"] is not None:
-        parts.append(f"{'<=' if meta['high_inclusive'] else '<'} {meta['high']:g}")
-    return "a number " + " and ".join(parts) if parts else "a number"
-
-
-def _check_number(source: str, key: str, value: Any, meta: Mapping[str, Any]) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise InputError(
-            source, key, f"must be {_describe_range(meta)}, got {type(value).__name__} {value!r}"
-        )
-    value = float(value)
-    low, high = meta["low"], meta["high"]
-    ok = math.isfinite(value)
-    if ok and low is not None:
-        ok = value >= low if meta["low_inclusive"] else value > low
-    if ok and high is not None:
-        ok = value <= high if meta["high_inclusive"] else value < high
-    if not ok:
-        raise InputError(source, key, f"must be {_describe_range(meta)}, got {value!r}")
-    return value
-
-
 def _table(source: str, key: str, value: Any) -> dict[str, Any]:
     if not isinstance(value, Mapping):
-        raise InputError(source, key, f"must be a table, got {type(value).__name__} {value!r}")
+        raise InputError(source, key, f"must be a table, got {type(value).__name__} {show(value)}")
     return dict(value)
+
+
+@cache
+def section_fields(cls: type) -> dict[str, FieldSpec]:
+    """Name -> declaration of a section dataclass's fields."""
+    return field_specs(cls)
+
+
+@cache
+def section_model(cls: type) -> Any:
+    """The strict pydantic model of one section's table."""
+    return model_for(cls.__name__, section_fields(cls), doc=cls.__doc__)
 
 
 def _build(cls: type, data: Any, source: str, prefix: str, **special: Any) -> Any:
     """Build a section dataclass from a TOML table, checking every field."""
     data = _table(source, prefix, data)
-    known = {f.name: f for f in fields(cls)}
-    unknown = sorted(set(data) - set(known) - set(special))
-    if unknown:
-        raise InputError(
-            source, f"{prefix}.{unknown[0]}", "unknown field; allowed: " + ", ".join(known)
-        )
+    specs = section_fields(cls)
+    given = {k: v for k, v in data.items() if k not in special}
+    model_specs = {k: fs for k, fs in specs.items() if k not in special}
+    model = section_model(cls) if not special else _special_model(cls, tuple(special))
+    checked = validate(model, given, source, f"{prefix}.", specs=model_specs)
     values: dict[str, Any] = {}
-    for name, f in known.items():
-        key = f"{prefix}.{name}"
-        meta = f.metadata
+    for name, fs in specs.items():
         if name in special:
             values[name] = special[name]
-            continue
-        if name not in data:
-            if meta.get("required"):
-                raise InputError(source, key, "missing required field")
-            continue
-        value = data[name]
-        default = f.default if f.default is not dataclasses.MISSING else None
-        if meta.get("choices"):
-            if value not in meta["choices"]:
-                raise InputError(
-                    source, key, f"must be one of {', '.join(meta['choices'])}, got {value!r}"
-                )
-            values[name] = value
-        elif isinstance(default, bool):
-            if not isinstance(value, bool):
-                raise InputError(source, key, f"must be true or false, got {value!r}")
-            values[name] = value
-        elif f.type in ("str", "str | None"):
-            if not isinstance(value, str):
-                raise InputError(source, key, f"must be a string, got {value!r}")
-            values[name] = value
-        elif f.type.startswith("Mapping"):
-            values[name] = _freeze(_table(source, key, value))
-        elif f.type in ("float", "float | None"):
-            values[name] = _check_number(source, key, value, meta)
-        else:
-            raise AssertionError(f"no parser for {cls.__name__}.{name}: {f.type}")
+        elif name in checked:
+            values[name] = _freeze(checked[name]) if fs.kind == "table" else checked[name]
     return cls(**values)
+
+
+@cache
+def _special_model(cls: type, special: tuple[str, ...]) -> Any:
+    return model_for(
+        cls.__name__, {k: fs for k, fs in section_fields(cls).items() if k not in special}
+    )
+
+
+def _check_value(source: str, key: str, fs: FieldSpec, value: Any) -> Any:
+    """One value against one declaration (list items such as profile points)."""
+    ok = isinstance(value, int | float) and not isinstance(value, bool)
+    if not (ok and fs.contains(float(value))):
+        raise InputError(source, key, refusal(fs, value))
+    return float(value)
 
 
 class _FrozenDict(dict):
@@ -346,21 +388,53 @@ def _freeze(value: Any) -> Any:
 
 # --- sections with structure -----------------------------------------------------------
 
-_TOP_FIELDS = (
-    "name",
-    "description",
-    "plant",
-    "plant_options",
-    "seed",
-    "output_dir",
-    "vehicle",
-    "path",
-    "speed",
-    "initial",
-    "controller",
-    "disturbances",
-    "simulation",
-)
+
+def _top_fields() -> dict[str, FieldSpec]:
+    from concic.plants import PLANT_KINDS
+
+    def table(doc: str, required: bool = False) -> FieldSpec:
+        return FieldSpec("table", REQUIRED if required else None, optional=not required, doc=doc)
+
+    return {
+        "name": FieldSpec(
+            "string",
+            None,
+            optional=True,
+            max_bytes=MAX_NAME_BYTES,
+            name_like=True,
+            doc="run name, the run folder's name; default: the file's name",
+        ),
+        "description": FieldSpec("string", "", max_bytes=65536, doc="free text"),
+        "plant": FieldSpec("choice", "mujoco", choices=PLANT_KINDS, doc="the simulated vehicle"),
+        "plant_options": table("keyword options of the plant (e.g. speed_loop_bandwidth_radps)"),
+        "seed": FieldSpec("integer", 0, 0, 2**63 - 1, doc="seed of the noise generator"),
+        "output_dir": FieldSpec(
+            "string", "runs", max_bytes=4096, doc="folder the run folders go in"
+        ),
+        "vehicle": table("[vehicle]: preset or file, and overrides", required=True),
+        "path": table("[path]: shape and its fields (docs/scenarios.md, Paths)", required=True),
+        "speed": table("[speed]: the speed reference"),
+        "initial": table("[initial]: initial errors and speed"),
+        "controller": table("[controller]: name and params", required=True),
+        "disturbances": table("[disturbances]: forces, misalignment, measurement errors"),
+        "simulation": table("[simulation]: time steps, duration, stop rules", required=True),
+    }
+
+
+TOP_FIELDS = _top_fields()
+"""The scenario file's top-level fields (sections are tables, declared by their dataclasses)."""
+
+_TOP_FIELDS = tuple(TOP_FIELDS)
+
+
+@cache
+def _top_model() -> Any:
+    return model_for("ScenarioTop", TOP_FIELDS)
+
+
+_POINT_X = FieldSpec("number", REQUIRED, 0.0, 1e6, doc="time_s or distance_m of a point")
+_POINT_V = FieldSpec("number", REQUIRED, 0.0, SPEED_LIMIT_MPS, doc="speed_mps of a point")
+_HEADING_DEG = FieldSpec("number", REQUIRED, -180.0, 180.0, doc="e_theta(0) in degrees")
 
 
 def _parse_speed(source: str, data: Any) -> SpeedSpec:
@@ -369,14 +443,20 @@ def _parse_speed(source: str, data: Any) -> SpeedSpec:
     points: list[tuple[float, float]] = []
     if not isinstance(points_raw, list):
         raise InputError(source, "speed.points", "must be a list of [time_or_distance, speed_mps]")
+    if len(points_raw) > MAX_PROFILE_POINTS:
+        raise InputError(
+            source,
+            "speed.points",
+            f"has {len(points_raw)} points; allowed: at most {MAX_PROFILE_POINTS}",
+        )
     for i, pt in enumerate(points_raw):
         key = f"speed.points[{i}]"
         if not isinstance(pt, list) or len(pt) != 2:
             raise InputError(
-                source, key, f"must be a pair [time_or_distance, speed_mps], got {pt!r}"
+                source, key, f"must be a pair [time_or_distance, speed_mps], got {show(pt)}"
             )
-        x = _check_number(source, key, pt[0], {**_ANY_NON_NEGATIVE})
-        v = _check_number(source, key, pt[1], {**_SPEED_RANGE})
+        x = _check_value(source, key, _POINT_X, pt[0])
+        v = _check_value(source, key, _POINT_V, pt[1])
         if points and x <= points[-1][0]:
             raise InputError(source, key, "must come strictly after the previous point")
         points.append((x, v))
@@ -390,10 +470,6 @@ def _parse_speed(source: str, data: Any) -> SpeedSpec:
     return spec
 
 
-_ANY_NON_NEGATIVE = {"low": 0.0, "high": None, "low_inclusive": True, "high_inclusive": True}
-_SPEED_RANGE = {"low": 0.0, "high": 60.0, "low_inclusive": True, "high_inclusive": True}
-
-
 def _parse_initial(source: str, data: Any) -> InitialSpec:
     data = _table(source, "initial", data)
     if "heading_error_deg" in data:
@@ -401,11 +477,8 @@ def _parse_initial(source: str, data: Any) -> InitialSpec:
             raise InputError(
                 source, "initial.heading_error_deg", "give heading_error_deg or _rad, not both"
             )
-        deg = _check_number(
-            source,
-            "initial.heading_error_deg",
-            data.pop("heading_error_deg"),
-            {"low": -180.0, "high": 180.0, "low_inclusive": True, "high_inclusive": True},
+        deg = _check_value(
+            source, "initial.heading_error_deg", _HEADING_DEG, data.pop("heading_error_deg")
         )
         data["heading_error_rad"] = math.radians(deg)
     return _build(InitialSpec, data, source, "initial")
@@ -416,6 +489,12 @@ def _parse_disturbances(source: str, data: Any) -> DisturbanceSpec:
     pulses_raw = data.get("pulses", [])
     if not isinstance(pulses_raw, list):
         raise InputError(source, "disturbances.pulses", "must be an array of tables [[...]]")
+    if len(pulses_raw) > MAX_PROFILE_POINTS:
+        raise InputError(
+            source,
+            "disturbances.pulses",
+            f"has {len(pulses_raw)} pulses; allowed: at most {MAX_PROFILE_POINTS}",
+        )
     pulses = tuple(
         _build(ForcePulse, p, source, f"disturbances.pulses[{i}]") for i, p in enumerate(pulses_raw)
     )
@@ -598,37 +677,24 @@ def scenario_from_mapping(
     """Validate file-form data into a Scenario (every refusal is an InputError)."""
     data = dict(data)
     base_dir = base_dir or Path.cwd()
-    unknown = sorted(set(data) - set(_TOP_FIELDS))
+    unknown = sorted((k for k in data if k not in TOP_FIELDS), key=str)
     if unknown:
-        raise InputError(source, unknown[0], "unknown field; allowed: " + ", ".join(_TOP_FIELDS))
+        raise InputError(
+            source, str(unknown[0]), "unknown field; allowed: " + ", ".join(_TOP_FIELDS)
+        )
     for key in ("vehicle", "path", "controller", "simulation"):
         if key not in data:
             raise InputError(source, key, "missing required table")
-
-    name = data.get("name", Path(source).stem)
-    if (
-        not isinstance(name, str)
-        or not name
-        or any(c in name for c in "/\\")
-        or name in (".", "..")
-    ):
-        raise InputError(
-            source, "name", f"must be a non-empty string without slashes, got {name!r}"
-        )
-    description = data.get("description", "")
-    if not isinstance(description, str):
-        raise InputError(source, "description", "must be a string")
-    from concic.plants import PLANT_KINDS
-
-    plant = data.get("plant", "mujoco")
-    if plant not in PLANT_KINDS:
-        raise InputError(source, "plant", f"must be one of {', '.join(PLANT_KINDS)}, got {plant!r}")
-    plant_options = _freeze(_table(source, "plant_options", data.get("plant_options", {})))
-    seed = data.get("seed", 0)
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise InputError(source, "seed", f"must be an integer >= 0, got {seed!r}")
-    output_dir = data.get("output_dir", "runs")
-    if not isinstance(output_dir, str) or not output_dir:
+    top = validate(_top_model(), data, source, specs=TOP_FIELDS)
+    name = top.get("name") or Path(source).stem
+    if name in (".", ".."):
+        raise InputError(source, "name", f"must be {TOP_FIELDS['name'].allowed()}, got {name!r}")
+    description = top.get("description", "")
+    plant = top.get("plant", "mujoco")
+    plant_options = _freeze(top.get("plant_options") or {})
+    seed = top.get("seed", 0)
+    output_dir = top.get("output_dir", "runs")
+    if not output_dir or "\x00" in output_dir:
         raise InputError(source, "output_dir", f"must be a folder name, got {output_dir!r}")
 
     vehicle_spec, vehicle = _parse_vehicle(source, data["vehicle"], base_dir)
@@ -651,6 +717,22 @@ def scenario_from_mapping(
             "simulation.control_dt_s",
             f"must be a whole multiple (>= 1) of physics_dt_s = {simulation.physics_dt_s:g} s, "
             f"got {simulation.control_dt_s:g} s",
+        )
+    physics_steps = simulation.duration_s / simulation.physics_dt_s
+    if physics_steps > MAX_PHYSICS_STEPS:
+        raise InputError(
+            source,
+            "simulation.duration_s",
+            f"makes {physics_steps:.3g} physics steps of {simulation.physics_dt_s:g} s; allowed: "
+            f"<= {MAX_PHYSICS_STEPS:.3g} steps (a longer physics_dt_s or a shorter run)",
+        )
+    control_steps = simulation.duration_s / simulation.control_dt_s
+    if control_steps > MAX_CONTROL_STEPS:
+        raise InputError(
+            source,
+            "simulation.duration_s",
+            f"makes {control_steps:.3g} control steps of {simulation.control_dt_s:g} s; allowed: "
+            f"<= {MAX_CONTROL_STEPS:.3g} steps (a longer control_dt_s or a shorter run)",
         )
     delay_steps = disturbances.measurement_delay_s / simulation.control_dt_s
     if abs(delay_steps - round(delay_steps)) > 1e-6 * max(1.0, delay_steps):
@@ -699,16 +781,8 @@ def scenario_from_mapping(
 
 
 def read_scenario_file(path: str | Path) -> dict[str, Any]:
-    path = Path(path)
-    try:
-        with path.open("rb") as fh:
-            return tomllib.load(fh)
-    except FileNotFoundError:
-        raise InputError(str(path), "file", "no such scenario file") from None
-    except IsADirectoryError:
-        raise InputError(str(path), "file", "is a folder, not a scenario file") from None
-    except tomllib.TOMLDecodeError as err:
-        raise InputError(str(path), "toml", f"not valid TOML ({err})") from None
+    """The scenario file's TOML (regular files only, UTF-8; refusals in one line)."""
+    return read_toml(path, "scenario file")
 
 
 def load_scenario(
@@ -728,60 +802,3 @@ def load_scenario(
         data["controller"] = {"name": controller}
     data = apply_overrides(data, overrides)
     return scenario_from_mapping(data, str(path), base_dir=path.parent.resolve())
-
-
-# --- a small TOML writer (the resolved scenario) ---------------------------------------
-
-
-def _toml_value(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        if math.isnan(value):
-            return "nan"
-        if math.isinf(value):
-            return "inf" if value > 0 else "-inf"
-        return repr(value)
-    if isinstance(value, str):
-        escaped = value.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n")
-        return f'"{escaped}"'
-    if isinstance(value, list | tuple):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    if isinstance(value, Mapping):
-        return (
-            "{ " + ", ".join(f"{_toml_key(k)} = {_toml_value(v)}" for k, v in value.items()) + " }"
-        )
-    raise TypeError(f"cannot write {type(value).__name__} to TOML")
-
-
-def _toml_key(key: str) -> str:
-    if key and all(c.isalnum() or c in "_-" for c in key):
-        return key
-    return _toml_value(key)
-
-
-def dumps_toml(data: Mapping[str, Any], _prefix: str = "") -> str:
-    """Write nested dicts as TOML: scalars first, then sub-tables and arrays of tables."""
-    lines: list[str] = []
-    tables: list[tuple[str, Mapping[str, Any]]] = []
-    arrays: list[tuple[str, list]] = []
-    for key, value in data.items():
-        if isinstance(value, Mapping):
-            tables.append((key, value))
-        elif (
-            isinstance(value, list | tuple) and value and all(isinstance(v, Mapping) for v in value)
-        ):
-            arrays.append((key, list(value)))
-        else:
-            lines.append(f"{_toml_key(key)} = {_toml_value(value)}")
-    out = "\n".join(lines) + ("\n" if lines else "")
-    for key, table in tables:
-        name = f"{_prefix}{_toml_key(key)}"
-        out += f"\n[{name}]\n" + dumps_toml(table, name + ".")
-    for key, items in arrays:
-        name = f"{_prefix}{_toml_key(key)}"
-        for item in items:
-            out += f"\n[[{name}]]\n" + dumps_toml(item, name + ".")
-    return out
