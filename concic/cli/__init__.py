@@ -25,6 +25,8 @@ COMMAND_MODULES = (
     "concic.cli.commands.batch",
     "concic.cli.commands.replay",
     "concic.cli.commands.compare",
+    "concic.cli.commands.schema",
+    "concic.cli.commands.controllers",
 )
 
 

@@ -83,10 +83,25 @@ def make_scenario_plant(scenario: Scenario) -> Any:
             scenario.plant, scenario.vehicle, scenario.simulation.physics_dt_s, **options
         )
     except InputError as err:
-        field_name = f"plant_options.{err.field}" if err.field in options else "plant"
-        raise InputError(scenario.source, field_name, err.message) from None
+        raise InputError(scenario.source, plant_field(scenario, err.field), err.message) from None
     except TypeError as err:  # an option the plant does not take
         raise InputError(scenario.source, "plant_options", str(err).splitlines()[0]) from None
+
+
+def plant_field(scenario: Scenario, field: str) -> str:
+    """The scenario field behind a plant's refusal: a plant option, the physics step, or the
+    vehicle field the plant cannot model (named where the scenario set it)."""
+    from concic.vehicles.vehicle import vehicle_fields
+
+    if field in scenario.plant_options:
+        return f"plant_options.{field}"
+    if field == "physics_dt_s":
+        return "simulation.physics_dt_s"
+    if field in vehicle_fields():
+        if field in scenario.vehicle_spec.overrides:
+            return f"vehicle.overrides.{field}"
+        return f"vehicle.{field}"
+    return "plant"
 
 
 def _load_controller(scenario: Scenario) -> Any:

@@ -14,7 +14,7 @@ Layout of a file (tables and their fields are the dataclasses below)::
     plant = "nonlinear2"                 # default "mujoco"
     seed = 0
     [vehicle]      preset = "concic3"     # or file = "my_agv.toml"; [vehicle.overrides]
-    [path]         shape = "straight" ... # passed to concic.paths.make_path
+    [path]         shape = "line" ...     # concic.paths.make_path; shapes: docs/scenarios.md
     [speed]        mode = "constant" | "profile" | "curvature"
     [initial]      offset_m, heading_error_deg (or _rad), speed_mps
     [controller]   name = "nonlinear" (or "module:Class"); [controller.params]
