@@ -61,10 +61,19 @@ TF_OUTPUTS = {"lateral_speed_mps": 0, "yaw_rate_radps": 1, "roll_rad": 3}
 assert STATES_3DOF[3] == "roll_rad" and STATES_3DOF[1] == "yaw_rate_radps"
 
 
+MAX_SPEED_MPS = 1000.0
+"""Fastest speed the linear models are evaluated at: ten times the fastest vehicle field
+allowed (100 m/s); far above it V^2 terms overflow and the eigen-solvers see inf."""
+
+
 def check_speed(speed_mps: float, parameter: str = "speed") -> float:
-    """The forward speed every linear model needs: finite and > 0."""
-    if not (isinstance(speed_mps, int | float) and math.isfinite(speed_mps) and speed_mps > 0):
-        raise ParameterError(parameter, f"must be a finite number > 0 m/s, got {speed_mps!r}")
+    """The forward speed every linear model needs: finite, > 0 and <= MAX_SPEED_MPS."""
+    ok = isinstance(speed_mps, int | float) and not isinstance(speed_mps, bool)
+    if not (ok and math.isfinite(speed_mps) and 0 < speed_mps <= MAX_SPEED_MPS):
+        raise ParameterError(
+            parameter,
+            f"must be a finite number > 0 and <= {MAX_SPEED_MPS:g} m/s, got {speed_mps!r}",
+        )
     return float(speed_mps)
 
 

@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import tomli_w
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, create_model
 
 from concic.core.errors import InputError
 
@@ -227,6 +227,15 @@ def unit(name: str, fs: FieldSpec) -> str:
 _STRICT = ConfigDict(extra="forbid", strict=True)
 
 
+def _byte_limit(max_bytes: int) -> Any:
+    def check(text: str) -> str:
+        if len(text.encode("utf-8", "surrogatepass")) > max_bytes or text in (".", ".."):
+            raise ValueError(f"longer than {max_bytes} bytes")
+        return text
+
+    return check
+
+
 def _annotation(fs: FieldSpec) -> Any:
     if fs.kind == "number":
         bounds: dict[str, float] = {}
@@ -252,6 +261,8 @@ def _annotation(fs: FieldSpec) -> Any:
             # no C0/C1 control characters (NUL, newline, ...) and no path separators
             constraints["pattern"] = r"^[^\x00-\x1f\x7f-\x9f/\\]+$"
         ann = Annotated[str, Field(**constraints)]
+        if fs.max_bytes is not None:
+            ann = Annotated[ann, AfterValidator(_byte_limit(fs.max_bytes))]
     elif fs.kind == "choice":
         ann = Literal[tuple(fs.choices)]  # type: ignore[valid-type]
     elif fs.kind == "table":
