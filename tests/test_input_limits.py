@@ -7,6 +7,7 @@ memory or time are bounded (docs/scenarios.md says why each bound is where it is
 from __future__ import annotations
 
 import copy
+import json
 import os
 import threading
 from pathlib import Path
@@ -21,7 +22,6 @@ from concic.paths.spec import MAX_PATH_LENGTH_M, MAX_SEGMENTS
 from concic.paths.waypoints import MAX_WAYPOINTS
 from concic.run.scenario import dumps_toml, load_scenario
 from concic.vehicles import PRESETS, resolve_vehicle, vehicle_from_mapping
-
 
 ONE_METRE = {"type": "line", "length_m": 1.0}
 
@@ -232,7 +232,5 @@ def test_overridden_vehicle_is_named_modified(tmp_path, capsys):
     path = write(tmp_path, edited(vehicle__overrides={"mass_kg": 160.0}))
     out = tmp_path / "out"
     assert main(["run", str(path), "--out", str(out), "--json", "--no-figures"]) == 0
-    import json
-
     summary = json.loads(capsys.readouterr().out)
     assert summary["vehicle"] == "concic3 (modified)"
