@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import Field, create_model
+from pydantic import ConfigDict, Field, create_model
 
 from concic.core.schema import FieldSpec, model_for, pydantic_field
 from concic.paths.spec import segment_fields, shape_fields
@@ -97,7 +97,9 @@ def scenario_model() -> Any:
     top = {
         name: pydantic_field(name, fs) for name, fs in TOP_FIELDS.items() if name not in sections
     }
-    model = create_model("ScenarioFile", **top, **sections)
+    model = create_model(
+        "ScenarioFile", __config__=ConfigDict(extra="forbid", strict=True), **top, **sections
+    )
     model.__doc__ = "A concic scenario file (TOML); see docs/scenarios.md."
     return model
 
