@@ -99,9 +99,7 @@ _SCHEMA: dict[str, dict[str, FieldSpec]] = {
             "number", REQUIRED, 0.0, MAX_LATERAL_M, low_inclusive=False, doc="amplitude A"
         ),
         "wavelength_m": _size("wavelength"),
-        "cycles": FieldSpec(
-            "number", 1.0, 0.0, 10_000.0, low_inclusive=False, doc="number of cycles"
-        ),
+        "cycles": FieldSpec("number", 1.0, 0.01, 10_000.0, doc="number of cycles"),
     },
     "figure_eight": {
         "radius_m": _size("smallest turn radius"),
@@ -117,7 +115,8 @@ _SCHEMA: dict[str, dict[str, FieldSpec]] = {
     "spiral": {
         "start_radius_m": _size("radius at the start"),
         "end_radius_m": _size("radius at the end, != start_radius_m"),
-        "turns": FieldSpec("number", REQUIRED, 0.0, 1_000.0, low_inclusive=False, doc="turns"),
+        # below 0.01 turns the radius rate (end - start) / (2 pi turns) overflows
+        "turns": FieldSpec("number", REQUIRED, 0.01, 1_000.0, doc="turns"),
     },
     "waypoints": {
         "file": FieldSpec("string", REQUIRED, doc="CSV file x_m,y_m, relative to the scenario"),
@@ -278,6 +277,17 @@ def _length_estimate(shape: str, f: Mapping[str, Any]) -> float | None:
 
 def make_path(spec: Mapping[str, Any], source: str, base_dir: str | FilePath | None = None) -> Path:
     """A path from a plain dict; see the module docstring for shapes and fields."""
+    try:
+        path = _make_path(spec, source, base_dir)
+    except (ValueError, ArithmeticError) as err:  # a shape the numbers cannot tabulate
+        raise InputError(source, "shape", f"cannot be tabulated ({err})") from None
+    table = (path.x_m, path.y_m, path.heading_rad, path.curvature_per_m)
+    if not all(np.all(np.isfinite(a)) for a in table):
+        raise InputError(source, "shape", "its fields give a path with non-finite points")
+    return path
+
+
+def _make_path(spec: Mapping[str, Any], source: str, base_dir: str | FilePath | None) -> Path:
     if not isinstance(spec, Mapping):
         raise InputError(source, "path", f"must be a table with a 'shape' field, got {spec!r}")
     shape = spec.get("shape")
