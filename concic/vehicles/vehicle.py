@@ -64,7 +64,7 @@ _INERTIA = dict(low=0.0, high=1e8, low_inclusive=False)
 _LENGTH = dict(low=1e-3, high=100.0)
 _ARM = dict(low=0.0, high=100.0)
 _WHEEL = dict(low=0.01, high=10.0)  # 1 cm: the smallest caster wheel
-_STIFFNESS = dict(low=0.0, high=1e8, low_inclusive=False)
+_STIFFNESS = dict(low=0.0, high=1e10, low_inclusive=False)  # rigid-tyre limit studies need 1e8+
 _SPEED = dict(low=0.0, high=100.0, low_inclusive=False)
 _NAME = dict(max_bytes=MAX_NAME_BYTES, name_like=True)
 _LAYOUTS = tuple(str(layout) for layout in Layout)
