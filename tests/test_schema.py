@@ -120,7 +120,7 @@ def test_schema_command_prints_json_schema(capsys):
     schema = json.loads(capsys.readouterr().out)
     mass = schema["properties"]["mass_kg"]
     assert mass["unit"] == "kg" and "total mass" in mass["description"]
-    assert any(alt.get("exclusiveMinimum") == 0.0 for alt in mass["anyOf"])
+    assert mass["exclusiveMinimum"] == 0.0 and mass["type"] == "number"  # TOML has no null
     assert schema["additionalProperties"] is False
     assert main(["schema", "scenario"]) == 0
     schema = json.loads(capsys.readouterr().out)

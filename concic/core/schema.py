@@ -297,7 +297,8 @@ def model_for(
     fields_: dict[str, Any] = {}
     for fname, fs in specs.items():
         if all_optional:
-            fs = dataclasses.replace(fs, default=None, optional=True)
+            # absent means "keep": default None, but TOML has no null, so the type stays
+            fs = dataclasses.replace(fs, default=None)
         fields_[fname] = pydantic_field(fname, fs)
     fields_.update(extra_fields or {})
     model = create_model(name, __config__=_STRICT, **fields_)
