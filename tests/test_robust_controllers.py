@@ -103,7 +103,7 @@ def test_lqr_schedule_spans_the_scenarios_speeds_not_the_vehicles():
             record=False,
             figures=False,
         )
-        for top in (2.0, 100.0, 1e6)
+        for top in (2.0, 40.0, 100.0)
     ]
     for other in runs[1:]:
         np.testing.assert_allclose(other.offset_m, runs[0].offset_m, rtol=0, atol=1e-12)

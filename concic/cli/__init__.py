@@ -30,6 +30,8 @@ COMMAND_MODULES = (
     "concic.cli.commands.excite",
     "concic.cli.commands.identify",
     "concic.cli.commands.validate",
+    "concic.cli.commands.schema",
+    "concic.cli.commands.controllers",
 )
 
 
