@@ -58,7 +58,7 @@ from concic.dynamics import linear as lin
 from concic.plants import PLANT_KINDS, make_plant
 from concic.vehicles import Axle, Vehicle
 
-MANOEUVRES = ("step", "sine", "double_lane_change")
+MANOEUVRES = ("step", "sine", "double_lane_change", "ramp")
 STEER_MODES = ("front", "rear", "both", "counter")
 MODEL_KINDS = ("nonlinear4w", "nonlinear3", "nonlinear2", "linear3", "linear2")
 LINEAR_KINDS = ("linear3", "linear2")
@@ -84,6 +84,7 @@ SUMMARY_KEYS = {
 _NO_ROLL = ("nonlinear2", "linear2")
 DEFAULT_STEP_AMPLITUDE_RAD = math.radians(2.0)
 DEFAULT_SINE_FREQUENCY_HZ = 0.5
+DEFAULT_RAMP_DURATION_S = 10.0
 
 
 # --- manoeuvres ------------------------------------------------------------------
@@ -114,6 +115,8 @@ class Manoeuvre:
         tau = t - self.start_s
         if self.kind == "step":
             return (tau >= 0).astype(float)
+        if self.kind == "ramp":
+            return np.clip(tau / (self.duration_s - self.start_s), 0.0, 1.0)
         period = 1.0 / self.frequency_hz
         if self.kind == "sine":
             return np.where(tau >= 0, np.sin(2 * math.pi * tau / period), 0.0)
@@ -221,6 +224,10 @@ def make_manoeuvre(
       linearised kinematic vehicle sideways by twice its body width (the
       ISO 3888-1 proportions of a 1.8 m wide car on a 3.5 m offset). An
       amplitude beyond the steer limit is clipped and ``steer_limited`` set.
+    * ramp: steer rising linearly from zero at ``start_s`` to ``amplitude``
+      (default three times the kinematic steer ``L mu g / V^2`` of a mu g turn,
+      within the steer limit) at the end (default 10 s): a quasi-static sweep of
+      lateral acceleration through tyre saturation. No steady state.
     """
     if kind not in MANOEUVRES:
         raise ParameterError("manoeuvre", f"must be one of {', '.join(MANOEUVRES)}, got {kind!r}")
@@ -242,7 +249,7 @@ def make_manoeuvre(
         )
     if frequency_hz is not None and not (math.isfinite(frequency_hz) and 0 < frequency_hz <= 50):
         raise ParameterError("frequency", f"must be in (0, 50] Hz, got {frequency_hz!r}")
-    if kind == "step" and frequency_hz is not None:
+    if kind in ("step", "ramp") and frequency_hz is not None:
         raise ParameterError("frequency", "applies to sine and double_lane_change only")
     settle = settle_time_s(v, speed)
 
@@ -253,6 +260,15 @@ def make_manoeuvre(
         length = settle / 0.75
         steady_from = start_s + 0.75 * length
         freq = None
+    elif kind == "ramp":
+        # to three times the kinematic steer of a mu g turn (or the steer limit): far past
+        # the tyres' saturation, where the linear models keep rising
+        mu_g = v.tyre_friction_coefficient * GRAVITY_MPS2
+        amp = min(3.0 * v.wheelbase_m * mu_g / speed**2, limit)
+        if amplitude_rad is not None:
+            amp = amplitude_rad
+        length = DEFAULT_RAMP_DURATION_S
+        steady_from = freq = None
     elif kind == "sine":
         amp = DEFAULT_STEP_AMPLITUDE_RAD if amplitude_rad is None else amplitude_rad
         freq = DEFAULT_SINE_FREQUENCY_HZ if frequency_hz is None else frequency_hz

@@ -24,6 +24,12 @@ Tyre model, shared by all models (documented assumptions):
   on a parked vehicle). Forward driving only.
 * Lateral force ``F_y = C beta`` (4.7)-(4.8), (4.30)-(4.31), linear; the
   option ``TyreOptions.saturate_lateral`` caps it at ``mu N`` (off by default).
+  ``Vehicle.tyre_model`` ``fiala`` or ``pacejka`` replaces it with the
+  saturating laws of ``concic.dynamics.tyres`` (the functions the MuJoCo
+  kernel calls), each tyre's longitudinal and lateral force then limited by
+  the friction ellipse. Their loads depend on the forces (through a_u, and in
+  the four-wheel model through lateral load transfer) and the forces on the
+  loads, so the pair is solved by fixed-point iteration to round-off.
 * Rolling resistance ``F_R = f_r N`` (4.11) along the wheel heading, opposing
   the rolling velocity through a smooth sign ``tanh(v_long / v_roll)``.
 * Loads: static split plus longitudinal load transfer (4.12)-(4.13). The
@@ -40,6 +46,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from concic.core.units import GRAVITY_MPS2
+from concic.dynamics import tyres as tl
 from concic.vehicles import Vehicle
 
 POSE_STATES = ("x_m", "y_m", "yaw_rad")
@@ -138,7 +145,14 @@ def _bicycle_eval(x, u, p: BicycleParams, roll: bool):
     a_u = fu0 / (m - dfu_da)
     n_f = max(n_f0 - k_load * a_u, 0.0)
     n_r = max(n_r0 + k_load * a_u, 0.0)
-    if tyre.saturate_lateral:
+    code = tl.model_code(v.tyre_model)
+    if code != tl.LINEAR:
+        axles = (
+            (cf, sf, ft_f, beta_f, c_f, roll_f, n_f0, -k_load),
+            (cr, sr, ft_r, beta_r, c_r, roll_r, n_r0, k_load),
+        )
+        a_u, (n_f, n_r), (ft_f, ft_r), (fy_f, fy_r) = _bicycle_nonlinear_tyres(v, code, axles)
+    elif tyre.saturate_lateral:
         a_u, (n_f, n_r), (fy_f, fy_r) = _friction_limited(
             m,
             f_r,
@@ -192,6 +206,84 @@ def _bicycle_eval(x, u, p: BicycleParams, roll: bool):
         "lateral_force_n": (fy_f, fy_r),
     }
     return np.array(dx), aux
+
+
+def _tyre(v: Vehicle, code: int, beta, c, load, nominal, fx_slip):
+    """One tyre of ``concic.dynamics.tyres``: (F_x, F_y) after the friction ellipse."""
+    fy, peak = tl.lateral_force(
+        code,
+        float(beta),
+        float(c),
+        v.tyre_friction_coefficient,
+        float(load),
+        float(nominal),
+        v.tyre_pacejka_shape,
+        v.tyre_pacejka_curvature,
+        v.tyre_peak_load_exponent,
+        v.tyre_stiffness_load_exponent,
+    )
+    return tl.friction_ellipse(float(fx_slip), fy, v.tyre_longitudinal_peak_ratio * peak, peak)
+
+
+_FIXED_POINT_ITERATIONS = 60
+
+
+def _bicycle_nonlinear_tyres(v: Vehicle, code: int, axles):
+    """a_u, loads, tractive efforts and side forces of the bicycle with a saturating tyre law.
+
+    ``axles``: per axle ``(cos d, sin d, drive force, beta, C, rolling sign, N0, dN/da_u)``.
+    """
+    m, f_r = v.mass_kg, v.rolling_resistance
+    a_u = 0.0
+    for _ in range(_FIXED_POINT_ITERATIONS):
+        loads, drives, sides, f_u = [], [], [], 0.0
+        for cd, sd, ft, beta, c, rs, n0, n1 in axles:
+            load = max(n0 + n1 * a_u, 0.0)
+            fx, fy = _tyre(v, code, beta, c, load, n0, ft)
+            f_u += (fx - f_r * load * rs) * cd - fy * sd
+            loads.append(load)
+            drives.append(fx)
+            sides.append(fy)
+        a_new = f_u / m
+        done = abs(a_new - a_u) <= 1e-12 * (1.0 + abs(a_u))
+        a_u = a_new
+        if done:
+            break
+    return a_u, loads, drives, sides
+
+
+def _four_wheel_nonlinear_tyres(p: FourWheelParams, beta, cd, sd, fx_slip, roll_sign, phi):
+    """a_u, loads, slip forces and side forces of every contact with a saturating tyre law.
+
+    Loads add the lateral transfer of the quasi-static roll balance about the CG,
+    ``sum y_i N_i = -h' F_w,ground + M_s g h phi``, to the longitudinal transfer;
+    the thesis neglects it, but a load-dependent tyre cannot (MuJoCo has it).
+    """
+    v = p.vehicle
+    m, f_r = v.mass_kg, v.rolling_resistance
+    n0, n1, n_roll = p.load_static_n, p.load_per_accel, p.load_per_roll_moment
+    gravity_moment = v.sprung_mass_kg * GRAVITY_MPS2 * v.roll_arm_m * float(phi)
+    n = len(beta)
+    a_u = f_w = 0.0
+    fx = np.zeros(n)
+    fy = np.zeros(n)
+    load = n0.copy()
+    for _ in range(_FIXED_POINT_ITERATIONS):
+        load = np.maximum(n0 + n1 * a_u + n_roll * (gravity_moment - v.cg_height_m * f_w), 0.0)
+        for i in range(n):
+            fx[i], fy[i] = _tyre(
+                v, p.tyre_code, beta[i], p.stiffness[i], load[i], n0[i], fx_slip[i]
+            )
+        total_x = fx - f_r * load * roll_sign
+        a_new = float(np.sum(total_x * cd - fy * sd)) / m
+        fw_new = float(np.sum(total_x * sd + fy * cd))
+        done = abs(a_new - a_u) <= 1e-12 * (1.0 + abs(a_u)) and abs(fw_new - f_w) <= 1e-9 * (
+            1.0 + abs(f_w)
+        )
+        a_u, f_w = a_new, fw_new
+        if done:
+            break
+    return a_u, load, fx.copy(), fy.copy()
 
 
 def _friction_limited(m, f_r, mu, wheels, a_u):
@@ -318,10 +410,11 @@ class FourWheelParams:
         set_(
             self, "spin_torque_index", np.array([torque_of.get(int(w), -1) for w in self.spinning])
         )
-        g = np.vstack([np.ones(len(wheels)), self.x_m, self.y_m])
-        pinv = np.linalg.pinv(g)
+        pinv = tl.load_split(v)
         set_(self, "load_static_n", pinv[:, 0] * v.weight_n)
         set_(self, "load_per_accel", -pinv[:, 1] * v.mass_kg * v.cg_height_m)
+        set_(self, "load_per_roll_moment", pinv[:, 2])  # dN_i / d(sum y N)
+        set_(self, "tyre_code", tl.model_code(v.tyre_model))
 
 
 def four_wheel_state_names(p: FourWheelParams) -> tuple[str, ...]:
@@ -386,7 +479,11 @@ def _four_wheel_eval(x, u, p: FourWheelParams):
     dfu_da = -f_r * np.sum(n1 * roll_sign * cd)
     a_u = fu0 / (m - dfu_da)
     load = np.maximum(n0 + n1 * a_u, 0.0)
-    if tyre.saturate_lateral:
+    if p.tyre_code != tl.LINEAR:
+        a_u, load, fx_drive, fy = _four_wheel_nonlinear_tyres(
+            p, beta, cd, sd, fx_drive, roll_sign, phi
+        )
+    elif tyre.saturate_lateral:
         wheels = list(zip(cd, sd, fx_drive, fy, roll_sign, n0, n1, strict=True))
         a_u, load_l, fy_l = _friction_limited(m, f_r, v.tyre_friction_coefficient, wheels, a_u)
         load, fy = np.array(load_l), np.array(fy_l)

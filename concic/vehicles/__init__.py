@@ -2,6 +2,7 @@
 
 from concic.vehicles.vehicle import (
     PRESETS,
+    TYRE_MODELS,
     Axle,
     Layout,
     Vehicle,
@@ -13,6 +14,7 @@ from concic.vehicles.vehicle import (
 
 __all__ = [
     "PRESETS",
+    "TYRE_MODELS",
     "Axle",
     "Layout",
     "Vehicle",

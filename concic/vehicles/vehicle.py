@@ -59,6 +59,26 @@ class Vehicle:
     and ``cornering_stiffness_rear_n_per_rad`` are the left and right drive
     wheels' stiffness. For ``tricycle`` and ``car``, ``half_track_m`` is the
     half track of the fixed (rear) axle and of both axles respectively.
+
+    Tyre model (``concic.dynamics.tyres``; the same law in the analytical models
+    and the MuJoCo kernel): ``tyre_model`` is ``linear`` (default, thesis
+    (4.7)-(4.8)), ``fiala`` (brush model, peak ``mu N``) or ``pacejka`` (magic
+    formula). ``tyre_pacejka_shape`` (S, in [1, 2)) and
+    ``tyre_pacejka_curvature`` (E, < 1) shape the magic formula;
+    ``tyre_peak_load_exponent`` (p, in (0, 1]) and
+    ``tyre_stiffness_load_exponent`` (q, in [0, 1]) give its load sensitivity,
+    peak ``mu N0 (N/N0)^p`` and cornering stiffness ``C (N/N0)^q`` about the
+    wheel's static load N0 (1: proportional to load; smaller: less than
+    proportional, thesis 4.1-4.2). ``tyre_longitudinal_peak_ratio`` (in (0, 3])
+    is the friction ellipse's longitudinal semi-axis over the lateral peak
+    (fiala and pacejka). All dimensionless; ``tyre_friction_coefficient`` is mu.
+
+    ``front_roll_stiffness_share`` (car layout, in (0, 1), default 0.5): the
+    front axle's share of the lateral load transfer, set by the tyres'
+    vertical stiffness (``contact_stiffness_weights``). It leaves the static
+    loads alone (two axles: statically determinate) and only matters for
+    load-dependent tyres: a front-biased share makes a car understeer at the
+    limit, as real cars are set up.
     """
 
     name: str
@@ -92,6 +112,13 @@ class Vehicle:
     body_height_m: float = 0.5
     nominal_speed_mps: float = 1.0
     max_speed_mps: float = 2.0
+    tyre_model: str = "linear"
+    tyre_pacejka_shape: float = 1.3
+    tyre_pacejka_curvature: float = -0.5
+    tyre_peak_load_exponent: float = 0.9
+    tyre_stiffness_load_exponent: float = 0.8
+    tyre_longitudinal_peak_ratio: float = 1.0
+    front_roll_stiffness_share: float = 0.5
     assumed: bool = False
     note: str = ""
 
@@ -221,6 +248,15 @@ class Vehicle:
                 )
         raise AssertionError(self.layout)
 
+    def contact_stiffness_weights(self) -> tuple[float, ...]:
+        """Relative vertical stiffness of each contact of ``wheels()`` (1: all equal)."""
+        share = self.front_roll_stiffness_share
+        if self.layout is not Layout.CAR or share == 0.5:
+            return tuple(1.0 for _ in self.wheels())
+        return tuple(
+            2.0 * (share if w.steered is Axle.FRONT else 1.0 - share) for w in self.wheels()
+        )
+
     def replace(self, **changes: Any) -> Vehicle:
         return dataclasses.replace(self, **changes)
 
@@ -277,7 +313,16 @@ _RANGES: dict[str, _Range] = {
     "body_height_m": _POSITIVE,
     "nominal_speed_mps": _POSITIVE,
     "max_speed_mps": _POSITIVE,
+    "tyre_pacejka_shape": (1.0, 2.0, True, False),
+    "tyre_pacejka_curvature": (None, 1.0, True, False),
+    "tyre_peak_load_exponent": (0.0, 1.0, False, True),
+    "tyre_stiffness_load_exponent": (0.0, 1.0, True, True),
+    "tyre_longitudinal_peak_ratio": (0.0, 3.0, False, True),
+    "front_roll_stiffness_share": (0.0, 1.0, False, False),
 }
+
+TYRE_MODELS = ("linear", "fiala", "pacejka")
+_CHOICE_FIELDS = {"tyre_model": TYRE_MODELS}
 
 _STRING_FIELDS = {"name", "note"}
 _BOOL_FIELDS = {"assumed"}
@@ -310,6 +355,11 @@ def check_vehicle(vehicle: Vehicle, source: str) -> None:
             raise InputError(source, name, f"must be a number, got {type(value).__name__}")
         if not _in_range(float(value), rng):
             raise InputError(source, name, f"must be {_describe(rng)}, got {value!r}")
+    for name, allowed in _CHOICE_FIELDS.items():
+        if getattr(vehicle, name) not in allowed:
+            raise InputError(
+                source, name, f"must be one of {', '.join(allowed)}, got {getattr(vehicle, name)!r}"
+            )
     if not isinstance(vehicle.layout, Layout):
         raise InputError(source, "layout", f"must be one of {', '.join(Layout)}")
     if vehicle.sprung_mass_kg > vehicle.mass_kg:
@@ -449,6 +499,11 @@ def _coerce(source: str, name: str, value: Any) -> Any:
         if not isinstance(value, str) or value not in set(Layout):
             raise InputError(source, name, f"must be one of {', '.join(Layout)}, got {value!r}")
         return Layout(value)
+    if name in _CHOICE_FIELDS:
+        if not isinstance(value, str) or value not in _CHOICE_FIELDS[name]:
+            allowed = ", ".join(_CHOICE_FIELDS[name])
+            raise InputError(source, name, f"must be one of {allowed}, got {value!r}")
+        return value
     if name in _STRING_FIELDS:
         if not isinstance(value, str):
             raise InputError(source, name, f"must be a string, got {type(value).__name__}")

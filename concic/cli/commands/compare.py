@@ -18,7 +18,7 @@ from concic.cli.commands.common import (
     print_json,
 )
 
-MANOEUVRES = ("step", "sine", "double_lane_change")
+MANOEUVRES = ("step", "sine", "double_lane_change", "ramp")
 STEER_MODES = ("front", "rear", "both", "counter")
 
 
@@ -26,7 +26,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "compare",
         help="drive the sim vehicle and the analytical models with one open-loop manoeuvre",
-        description="Open-loop step, sine or double-lane-change steering on the sim plant "
+        description="Open-loop step, sine, double-lane-change or ramp steering on the sim plant "
         "(MuJoCo by default) and the analytical models (nonlinear4w, nonlinear3, nonlinear2, "
         "linear3, linear2) with identical commands; writes overlaid figures, CSV and a JSON "
         "of errors per model against the sim, with a verdict which model is adequate.",

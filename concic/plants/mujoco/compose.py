@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from concic.plants.mujoco.model import MODELS_DIR, TEMPLATES
+from concic.plants.mujoco.model import MODELS_DIR, TEMPLATES, shell_lift_m
 from concic.vehicles import PRESETS, Vehicle, WheelSpec
 
 if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
@@ -52,6 +52,7 @@ PART_TOP_CLASS = "vehicle"  # the parts' top default class; renamed to the layou
 _PRECISION = 6  # significant digits written; the template numbers are rewritten anyway
 # Actuators grouped by kind (steering servos, then drive motors) whatever the wheel order.
 _ACTUATOR_ORDER = ("position", "motor")
+_PART_WHEEL_RADIUS_M = 0.075  # the wheel radius the parts are drawn at (drive_wheel.xml)
 
 _ABOUT = {
     "concic3": (
@@ -65,11 +66,18 @@ _ABOUT = {
         "Differential drive (CONCIC II layout, thesis 7.4): driven side wheels, fore and "
         "aft casters."
     ),
+    "car": (
+        "Passenger car (thesis 5.4): four wheels, parallel front steer (two steer units),\n"
+        "     rear drive."
+    ),
 }
+# Layout template -> the preset whose numbers it carries (a template named after its preset
+# otherwise). The car's is car_us: the preset set is pinned by tests, so there is no "car".
+_TEMPLATE_PRESETS = {"car": "car_us"}
 _GENERATED = (
     "GENERATED from models/parts/*.xml by concic.plants.mujoco.compose (write mode): edit the\n"
     "     parts or concic/plants/mujoco/compose.py and regenerate, not this file\n"
-    "     (tests/test_compose.py). Template: the numbers are the {name} preset's (an ASSUMED\n"
+    "     (tests/test_compose.py). Template: the numbers are the {name} preset's ({kind}\n"
     "     parameter set); concic.plants.mujoco.model rewrites every mass, inertia, position,\n"
     "     size and gain from the Vehicle dataclass, so this file serves any {layout} vehicle\n"
     "     file.\n"
@@ -82,7 +90,52 @@ def layout_names() -> tuple[str, ...]:
 
 
 def _preset(name: str) -> Vehicle:
-    return PRESETS[name]
+    return PRESETS[_TEMPLATE_PRESETS.get(name, name)]
+
+
+def template_vehicle(name: str) -> Vehicle:
+    """The preset whose numbers the layout template ``name`` carries."""
+    return _preset(name)
+
+
+def _scaled(value, factor):
+    return np.asarray(value, dtype=float) * factor
+
+
+def _size_wheel_part(part: mjcf.RootElement, radius_m: float) -> None:
+    """Tyre, contact site and motor geometry scaled from the part's wheel to ``radius_m``
+    (parts are drawn at CONCIC III's size; a car's wheel is four times larger)."""
+    tyre = part.find("geom", "tyre")
+    if tyre is None:
+        motor = part.find("geom", "motor")
+        if motor is not None:
+            k = radius_m / _PART_WHEEL_RADIUS_M
+            motor.size, motor.pos = _scaled(motor.size, k), _scaled(motor.pos, k)
+            part.find("body", "unit").inertial.pos = _scaled(
+                part.find("body", "unit").inertial.pos, k
+            )
+        return
+    k = radius_m / float(tyre.size[0])
+    tyre.size = _scaled(tyre.size, k)
+    site = part.find("site", "contact")
+    site.size = _scaled(site.size, k)
+
+
+def _size_chassis(chassis: mjcf.RootElement, v: Vehicle) -> None:
+    """Body boxes and roll-hinge height from the preset (the part is CONCIC III's)."""
+    shell = chassis.find("geom", "shell")
+    ref = 2.0 * np.asarray(shell.size, dtype=float)  # the part's body length, width, height
+    k = np.array([v.body_length_m, v.body_width_m, v.body_height_m]) / ref
+    for name in ("shell", "shell_collision"):
+        geom = chassis.find("geom", name)
+        geom.size = _scaled(geom.size, k)
+        geom.pos = np.array([0.0, 0.0, v.roll_arm_m + shell_lift_m(v)])
+    plate = chassis.find("geom", "chassis")
+    plate.size = np.array([plate.size[0] * k[0], plate.size[1] * k[1], plate.size[2]])
+    plate.pos = np.array([0.0, 0.0, -v.roll_arm_m])
+    sprung = chassis.find("body", "sprung")
+    sprung.pos = np.array([0.0, 0.0, -v.roll_arm_m])
+    sprung.inertial.pos = np.array([0.0, 0.0, v.roll_arm_m])
 
 
 def _part(file: str) -> mjcf.RootElement:
@@ -129,6 +182,7 @@ def _wheel_parts(w: WheelSpec, v: Vehicle) -> list[tuple[mjcf.RootElement, str |
         caster.find("body", "fork").pos = centre
         return [(caster, None)]
     wheel = _part("drive_wheel.xml")
+    _size_wheel_part(wheel, w.radius_m)
     if not w.driven:
         wheel.find("joint", "wheel").dclass = "spin"
         wheel.find("actuator", "wheel").remove()
@@ -136,6 +190,7 @@ def _wheel_parts(w: WheelSpec, v: Vehicle) -> list[tuple[mjcf.RootElement, str |
         wheel.find("body", "wheel").pos = centre
         return [(wheel, None)]
     unit = _part("steer_unit.xml")
+    _size_wheel_part(unit, w.radius_m)
     unit.find("body", "unit").pos = centre
     return [(unit, None), (wheel, "unit")]
 
@@ -159,7 +214,7 @@ def _body_mass_moment(body, origin: np.ndarray) -> tuple[float, np.ndarray]:
 
 
 def compose_vehicle(name: str) -> mjcf.RootElement:
-    """The layout ``name`` (``concic3``, ``tricycle``, ``diffdrive``) composed from the parts."""
+    """The layout ``name`` (``concic3``, ``tricycle``, ``diffdrive``, ``car``) from the parts."""
     if name not in layout_names():
         raise ValueError(f"no layout {name!r}; layouts: {', '.join(layout_names())}")
     v = _preset(name)
@@ -168,6 +223,7 @@ def compose_vehicle(name: str) -> mjcf.RootElement:
     root.find("default", PART_TOP_CLASS).dclass = name
 
     chassis = _part("chassis.xml")
+    _size_chassis(chassis, v)
     for el in chassis.worldbody.all_children():
         _copy(el, root.worldbody, "", name)
     base = root.find("body", "base")
@@ -235,11 +291,14 @@ def compose_files(name: str) -> dict[str, str]:
     """File name -> text of ``models/<name>/``: the vehicle file and its scene."""
     v = _preset(name)
     vehicle = compose_vehicle(name)
-    header = _ABOUT[name] + "\n\n     " + _GENERATED.format(name=name, layout=v.layout)
+    kind = "an ASSUMED" if v.assumed else "a textbook-style"
+    header = _ABOUT[name] + "\n\n     " + _GENERATED.format(name=v.name, layout=v.layout, kind=kind)
     vehicle_text = _text(vehicle.to_xml(precision=_PRECISION), header)
 
     scene = _part("floor.xml")
     scene.model = f"{name} scene"
+    scene.statistic.extent = 2.0 * v.body_length_m
+    scene.statistic.center = np.array([0.0, 0.0, v.cg_height_m])
     tree = scene.to_xml(precision=_PRECISION)
     tree.insert(0, etree.Element("include", file=f"{name}.xml"))
     scene_text = _text(

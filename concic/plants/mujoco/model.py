@@ -52,6 +52,7 @@ TEMPLATES: dict[Layout, str] = {
     Layout.DOUBLE_STEER: "concic3",
     Layout.TRICYCLE: "tricycle",
     Layout.DIFFDRIVE: "diffdrive",
+    Layout.CAR: "car",
 }
 
 # Wheel-part mass fractions of the unsprung mass, and geometry ratios; design choices of
@@ -273,22 +274,36 @@ def build_spec(vehicle: Vehicle, physics_dt_s: float = 0.001) -> tuple[mujoco.Mj
     for name in ("shell", "shell_collision"):
         g = spec.geom(name)
         g.size = half
-        # shell centred at the CG height: it reaches the floor only if the body rolls over
-        g.pos = np.array([0.0, 0.0, h_roll])
-    _equalise_contact_compliance(spec, designs)
+        # shell centred at the CG height (lifted if that would put it below 10 % of the CG
+        # height, a car's body): it reaches the floor only if the body rolls over
+        g.pos = np.array([0.0, 0.0, h_roll + shell_lift_m(v)])
+    _equalise_contact_compliance(spec, designs, v)
     return spec, designs
 
 
-def _equalise_contact_compliance(spec: mujoco.MjSpec, designs: tuple[WheelDesign, ...]) -> None:
-    """Same vertical compliance at every tyre (module docstring): solref ~ sqrt(invweight0)."""
+def shell_lift_m(v: Vehicle) -> float:
+    """Height of the body box's centre above the CG: zero unless its bottom would come
+    within 10 % of the CG height of the ground (a car's 1.4 m body on a 0.55 m CG)."""
+    return max(0.0, 0.5 * v.body_height_m - 0.9 * v.cg_height_m)
+
+
+def _equalise_contact_compliance(
+    spec: mujoco.MjSpec, designs: tuple[WheelDesign, ...], vehicle: Vehicle
+) -> None:
+    """Same vertical compliance at every tyre (module docstring): solref ~ sqrt(invweight0);
+    scaled by ``Vehicle.contact_stiffness_weights`` (a car's roll-stiffness distribution)."""
     probe = spec.compile()
     invweight = np.array(
         [probe.body_invweight0[probe.body(wd.parts.wheel_body).id][0] for wd in designs]
     )
     imp = _CONTACT_IMPEDANCE
-    for wd, inv_w in zip(designs, invweight, strict=True):
+    weights = np.asarray(vehicle.contact_stiffness_weights())
+    # stiffness ~ weight / (invweight0 timeconst^2): the stiffest contact keeps the base value
+    scale = np.sqrt(invweight.max() / invweight) * np.sqrt(weights.max() / weights)
+    scale /= scale.min() if np.any(weights != 1.0) else 1.0
+    for wd, k in zip(designs, scale, strict=True):
         tyre = spec.geom(wd.parts.tyre_geom)
-        tyre.solref = np.array([_CONTACT_TIMECONST_S * math.sqrt(invweight.max() / inv_w), 1.0])
+        tyre.solref = np.array([_CONTACT_TIMECONST_S * k, 1.0])
         tyre.solimp = np.array([imp, imp, 0.001, 0.5, 2.0])
         tyre.solmix = 1e6  # the tyre's parameters, not the floor's, define the contact
 

@@ -54,6 +54,7 @@ from concic.core.types import (
     WheelSpeedCommand,
     signal_names,
 )
+from concic.dynamics import tyres as tl
 from concic.plants.mujoco import tyres as ty
 from concic.plants.mujoco.model import compile_model, max_drive_torque_nm
 from concic.vehicles import Axle, Layout, Vehicle
@@ -366,7 +367,7 @@ def _yaw_quat(yaw: float) -> np.ndarray:
 
 
 class MujocoPlant:
-    """CONCIC III (or the tricycle / diffdrive layout) simulated in MuJoCo with tyre forces.
+    """CONCIC III (or the tricycle / diffdrive / car layout) simulated in MuJoCo with tyre forces.
 
     Options: ``tyre`` (``TyreModel``: saturation, low-speed floors),
     ``tyre_forces=False`` (frictionless and no tyre forces: the bare model, for
@@ -418,6 +419,7 @@ class MujocoPlant:
         ftab = np.zeros((n, ty.N_FCOLS))
         m_total = v.mass_kg
         t_max = max_drive_torque_nm(v)
+        nominal = tl.nominal_loads_n(v)
         for i, wd in enumerate(self.designs):
             p, w = wd.parts, wd.spec
             wb = m.body(p.wheel_body).id
@@ -443,10 +445,11 @@ class MujocoPlant:
                 0.5 / inv_m,
                 self.tyre.load_floor_fraction * v.weight_n,
                 t_max if w.driven else 0.0,
+                nominal[i],
             )
         self._itab, self._ftab = itab, ftab
         self._scalars = self.tyre.scalars(
-            v.rolling_resistance, v.tyre_friction_coefficient, self._dt
+            v.rolling_resistance, v.tyre_friction_coefficient, self._dt, v
         )
 
         def qadr(joint: str | None) -> int:
@@ -466,9 +469,12 @@ class MujocoPlant:
         btab[B_ACCEL] = int(named.sensor_adr["imu_accel"])
         btab[B_TYRES] = 1 if tyre_forces else 0
         self._btab = btab
-        self._steer_act = {
-            axle: m.actuator(joint).id for axle, joint in steer.items() if axle is not None
-        }
+        # every steering actuator of an axle (the car's two front units) follows its command
+        self._steer_act: dict[Axle, list[int]] = {}
+        for wd in self.designs:
+            if wd.parts.steer_joint and wd.spec.steered is not None:
+                actuator = m.actuator(wd.parts.steer_joint).id
+                self._steer_act.setdefault(wd.spec.steered, []).append(actuator)
         self._driven = [i for i, wd in enumerate(self.designs) if wd.spec.driven]
         ctl = np.zeros(N_C)
         ctl[C_KP] = 2.0 * speed_bw
@@ -631,8 +637,8 @@ class MujocoPlant:
             (Axle.FRONT, command.front_steer_rad),
             (Axle.REAR, command.rear_steer_rad),
         ):
-            if axle in self._steer_act:
-                ctrl[self._steer_act[axle]] = min(max(float(value), -lim), lim)
+            for actuator in self._steer_act.get(axle, ()):
+                ctrl[actuator] = min(max(float(value), -lim), lim)
         if command.drive_torque_nm is not None:
             torques = tuple(command.drive_torque_nm)
             if len(torques) != len(self._driven):

@@ -27,6 +27,11 @@ load N. Per wheel and physics step the kernel computes, in the wheel frame
   as in the thesis, it does not enter the spin balance (4.14);
 * optional saturation: the tyre force vector (F_x, F_y) is scaled to
   ``|F| <= mu N`` (never the default for validation, equations.md);
+* with ``Vehicle.tyre_model`` ``fiala`` or ``pacejka``, F_y is that law of
+  ``concic.dynamics.tyres`` (the compiled functions the analytical models
+  call) at the wheel's measured load, with the wheel's static load as the
+  nominal load, and (F_x, F_y) is limited by its friction ellipse instead of
+  the optional circle;
 * a wheel in the air (N = 0) carries nothing; below ``load_floor_n`` the
   tyre's forces fade linearly with N, so lift-off is continuous.
 
@@ -43,12 +48,23 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from concic.dynamics import tyres as tl
+
 # Columns of the per-wheel integer table (built by concic.plants.mujoco.plant).
 I_WHEEL_BODY, I_CARRIER_BODY, I_SPIN_DOF, I_TOUCH_ADR, I_ACTUATOR, I_ROOT_BODY = range(6)
 N_ICOLS = 6
 # Columns of the per-wheel float table.
-F_RADIUS, F_C_LAT, F_C_LONG, F_SPIN_INERTIA, F_M_LAT, F_LOAD_FLOOR, F_TORQUE_LIMIT = range(7)
-N_FCOLS = 7
+(
+    F_RADIUS,
+    F_C_LAT,
+    F_C_LONG,
+    F_SPIN_INERTIA,
+    F_M_LAT,
+    F_LOAD_FLOOR,
+    F_TORQUE_LIMIT,
+    F_NOMINAL_LOAD,
+) = range(8)
+N_FCOLS = 8
 # Columns of the per-wheel output table (what the plant reports and logs).
 O_LOAD, O_SLIP, O_FY, O_FX, O_FROLL, O_SPIN = range(6)
 N_OCOLS = 6
@@ -65,8 +81,20 @@ class TyreModel:
     saturate: bool = False  # |(F_x, F_y)| <= mu N
     load_floor_fraction: float = 0.005  # load_floor_n = this * vehicle weight
 
-    def scalars(self, rolling_resistance: float, mu: float, dt_s: float) -> np.ndarray:
-        """The kernel's scalar table (see ``S_*``)."""
+    def scalars(
+        self, rolling_resistance: float, mu: float, dt_s: float, vehicle=None
+    ) -> np.ndarray:
+        """The kernel's scalar table (see ``S_*``); ``vehicle`` gives the tyre law (linear)."""
+        law = [float(tl.LINEAR), 1.3, 0.0, 1.0, 1.0, 1.0]
+        if vehicle is not None:
+            law = [
+                float(tl.model_code(vehicle.tyre_model)),
+                vehicle.tyre_pacejka_shape,
+                vehicle.tyre_pacejka_curvature,
+                vehicle.tyre_peak_load_exponent,
+                vehicle.tyre_stiffness_load_exponent,
+                vehicle.tyre_longitudinal_peak_ratio,
+            ]
         return np.array(
             [
                 rolling_resistance,
@@ -76,20 +104,38 @@ class TyreModel:
                 mu,
                 1.0 if self.saturate else 0.0,
                 dt_s,
+                *law,
             ]
         )
 
 
-S_FR, S_VFLOOR, S_VEPS, S_VROLL, S_MU, S_SATURATE, S_DT = range(7)
+(
+    S_FR,
+    S_VFLOOR,
+    S_VEPS,
+    S_VROLL,
+    S_MU,
+    S_SATURATE,
+    S_DT,
+    S_MODEL,
+    S_SHAPE,
+    S_CURVATURE,
+    S_PEAK_EXP,
+    S_STIFF_EXP,
+    S_LONG_RATIO,
+) = range(13)
 
 
 @numba.njit(cache=True, inline="always")
-def wheel_force(v_h, v_l, spin, load, torque, radius, c_lat, c_long, j_spin, m_lat, load_floor, s):
+def wheel_force(
+    v_h, v_l, spin, load, torque, radius, c_lat, c_long, j_spin, m_lat, load_floor, s, n0=0.0
+):
     """Forces of one tyre in its wheel frame: (F_x, F_y, F_R, beta).
 
     v_h, v_l: contact-point velocity of the (non-spinning) wheel frame along
     the rolling direction and across it; spin: wheel spin rate relative to
-    its carrier; load: normal load N; torque: drive torque on the spin axis.
+    its carrier; load: normal load N; torque: drive torque on the spin axis;
+    n0: the wheel's nominal (static) load of the load-sensitive laws.
     F_x, F_y act at the contact point; F_R (signed, along h) at the centre.
     """
     dt = s[S_DT]
@@ -97,7 +143,23 @@ def wheel_force(v_h, v_l, spin, load, torque, radius, c_lat, c_long, j_spin, m_l
     if load <= 0.0:
         return 0.0, 0.0, 0.0, beta
     contact = min(1.0, load / load_floor)
-    fy = c_lat * beta
+    model = int(s[S_MODEL])
+    peak = 0.0
+    if model == tl.LINEAR:
+        fy = c_lat * beta
+    else:
+        fy, peak = tl.lateral_force(
+            model,
+            beta,
+            c_lat,
+            s[S_MU],
+            load,
+            n0,
+            s[S_SHAPE],
+            s[S_CURVATURE],
+            s[S_PEAK_EXP],
+            s[S_STIFF_EXP],
+        )
     cap = m_lat * abs(v_l) / dt
     if abs(fy) > cap:
         fy = math.copysign(cap, fy)
@@ -106,7 +168,9 @@ def wheel_force(v_h, v_l, spin, load, torque, radius, c_lat, c_long, j_spin, m_l
     fx = k * (slip + dt * radius * torque / j_spin) / (1.0 + k * dt * radius * radius / j_spin)
     fx *= contact
     fy *= contact
-    if s[S_SATURATE] > 0.0:
+    if model != tl.LINEAR:
+        fx, fy = tl.friction_ellipse(fx, fy, s[S_LONG_RATIO] * peak, peak)
+    elif s[S_SATURATE] > 0.0:
         limit = s[S_MU] * load
         mag = math.sqrt(fx * fx + fy * fy)
         if mag > limit:
@@ -133,6 +197,7 @@ def wheel_forces(v_h, v_l, spin, load, torque, ftab, s, out):
             ftab[i, F_M_LAT],
             ftab[i, F_LOAD_FLOOR],
             s,
+            ftab[i, F_NOMINAL_LOAD],
         )
         out[i, 0] = fx
         out[i, 1] = fy
@@ -216,6 +281,7 @@ def apply_tyre_forces(
             ftab[i, F_M_LAT],
             ftab[i, F_LOAD_FLOOR],
             s,
+            ftab[i, F_NOMINAL_LOAD],
         )
         # tyre force at the contact point, rolling resistance at the centre
         tfx = fx * hx + fy * lx
