@@ -183,7 +183,7 @@ def _names(model: mujoco.MjModel, kind: str, count: int) -> set[str]:
 @pytest.mark.parametrize("name", LAYOUTS)
 def test_names_follow_the_plant_naming_rule(name):
     model = mujoco.MjModel.from_xml_path(str(MODELS_DIR / name / "scene.xml"))
-    wheels = PRESETS[name].wheels()
+    wheels = compose.template_vehicle(name).wheels()
     parts = [WheelParts.of(w) for w in wheels]
     bodies = {"world", "base", "sprung"} | {p.wheel_body for p in parts}
     bodies |= {p.carrier_body for p in parts if p.carrier_body != "base"}
@@ -214,7 +214,7 @@ def test_names_follow_the_plant_naming_rule(name):
 
 @pytest.mark.parametrize("name", LAYOUTS)
 def test_parts_sit_where_the_preset_puts_them(name):
-    v = PRESETS[name]
+    v = compose.template_vehicle(name)
     physics = dm_mujoco.Physics.from_xml_path(str(MODELS_DIR / name / "scene.xml"))
     body_pos = physics.named.model.body_pos
     np.testing.assert_allclose(body_pos["base"], [0.0, 0.0, v.cg_height_m])
@@ -234,5 +234,5 @@ def test_template_cg_is_the_base_origin(name):
     mujoco.mj_forward(model, data)
     base = model.body("base").id
     np.testing.assert_allclose(
-        data.subtree_com[base], [0.0, 0.0, PRESETS[name].cg_height_m], atol=1e-6
+        data.subtree_com[base], [0.0, 0.0, compose.template_vehicle(name).cg_height_m], atol=1e-6
     )

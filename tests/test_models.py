@@ -81,8 +81,12 @@ def test_scene_file_compiles_and_steps_without_warnings(scene):
     mujoco.mj_step(model, data, nstep=round(1.0 / model.opt.timestep))
     assert _warning_counts(data) == {}
     assert np.all(np.isfinite(data.qpos))
-    # standing on its wheels: base origin still at the CG height, upright
-    assert data.qpos[2] == pytest.approx(0.30, abs=2e-3)
+    # standing on its wheels: base origin still at the CG height (the template preset's;
+    # 0.30 m for the CONCIC III layouts), upright
+    from concic.plants.mujoco.compose import template_vehicle
+
+    cg_height = template_vehicle(scene.parent.name).cg_height_m
+    assert data.qpos[2] == pytest.approx(cg_height, abs=2e-3)
     assert abs(data.xmat[model.body("base").id][8]) > 0.999
 
 
@@ -101,7 +105,11 @@ def test_built_model_steps_without_warnings(name, tmp_path):
     assert np.all(np.isfinite(data.qpos))
 
 
-def test_layout_without_model_is_refused_with_input_error():
+def test_layout_without_model_is_refused_with_input_error(monkeypatch):
+    # every layout has a model now (models/car/); take the car's away to check the refusal
+    from concic.plants.mujoco import model as model_module
+
+    monkeypatch.delitem(model_module.TEMPLATES, PRESETS["car_us"].layout)
     with pytest.raises(InputError, match="layout"):
         compile_model(PRESETS["car_us"])
 

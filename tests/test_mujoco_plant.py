@@ -337,7 +337,11 @@ def test_bad_physics_step_is_refused_with_input_error(dt):
         make_plant("mujoco", PRESETS["concic3"], dt)
 
 
-def test_layout_without_mujoco_model_is_refused():
+def test_layout_without_mujoco_model_is_refused(monkeypatch):
+    # every layout has a model now (models/car/); take the car's away to check the refusal
+    from concic.plants.mujoco import model as model_module
+
+    monkeypatch.delitem(model_module.TEMPLATES, PRESETS["car_us"].layout)
     with pytest.raises(InputError, match="layout"):
         make_plant("mujoco", PRESETS["car_us"], 0.001)
 

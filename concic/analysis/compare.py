@@ -625,6 +625,23 @@ def compare_traces(
     return ModelResult(model.model, outputs, path, not failed, tuple(failed))
 
 
+def departure_accel_mps2(sim: Trace, model: Trace, tolerance: float) -> float | None:
+    """The sim's lateral acceleration where the model's first departs from it by more than
+    ``tolerance`` (relative), or None if it never does.
+
+    For a ramp steer this is where a model stops describing the vehicle: the thesis puts
+    the linear models' limit near 0.3 g (tyres linear up to about 4 deg, 4.1-4.2). Samples
+    below 0.05 g are skipped (their relative errors are ratios of small numbers).
+    """
+    a_sim = sim.signals["lateral_accel_mps2"]
+    a_model = model.signals["lateral_accel_mps2"]
+    floor = 0.05 * GRAVITY_MPS2
+    for a, b in zip(a_sim, a_model, strict=True):
+        if abs(a) >= floor and abs(b - a) > tolerance * abs(a):
+            return float(abs(a))
+    return None
+
+
 # --- the whole comparison -------------------------------------------------------
 
 
@@ -870,6 +887,20 @@ def format_report(c: Comparison) -> str:
         f"  (errors relative to the sim's value, or to {SIGNIFICANCE:g} x the output's reference "
         "scale where the sim's value is smaller; the JSON has both)"
     )
+    if m.kind == "ramp":
+        mu_g = c.vehicle.tyre_friction_coefficient * GRAVITY_MPS2
+        peak = float(np.max(np.abs(c.sim.signals["lateral_accel_mps2"])))
+        lines.append(
+            f"  ramp: sim peak lateral acceleration {peak / GRAVITY_MPS2:.3f} g "
+            f"({peak / mu_g:.3f} mu g, tyre model {c.vehicle.tyre_model})"
+        )
+        for name, tr in c.traces.items():
+            a = departure_accel_mps2(c.sim, tr, c.tolerance.rms_over_peak)
+            where = "never" if a is None else f"at {a / GRAVITY_MPS2:.3f} g"
+            lines.append(
+                f"    {name:<12} lateral acceleration departs by > "
+                f"{100 * c.tolerance.rms_over_peak:g} % {where}"
+            )
     if c.unavailable:
         lines.append(f"  not available in this installation: {', '.join(c.unavailable)}")
     return "\n".join(lines)

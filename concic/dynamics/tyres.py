@@ -18,14 +18,17 @@ Models (``Vehicle.tyre_model``):
   ``F_y = sign(beta) 3 mu N (z - z^2 + z^3 / 3)`` for ``z < 1``, i.e.
   ``C tan b - C^2 |tan b| tan b / (3 mu N) + C^3 tan^3 b / (27 mu^2 N^2)``,
   and ``sign(beta) mu N`` (full sliding) beyond. Slope C at zero slip, peak
-  exactly ``mu N``, reached at ``tan beta = 3 mu N / C``. C does not depend on
-  the load (as the linear law); the peak does, through N.
+  exactly ``mu N``, reached at ``tan beta = 3 mu N / C``. The cornering
+  stiffness follows the load as ``C (N / N0)^q`` about the wheel's static load
+  N0 (q = 1: a constant cornering coefficient C / N, the thesis's view in 5.4;
+  the brush model's force is then proportional to N at every slip, so lateral
+  load transfer leaves an axle's force unchanged).
 * ``pacejka``: magic formula ``F_y = D sin(S atan(B b - E (B b - atan(B b))))``
   with shape S, curvature E, ``B = C_N / (S D)`` so that the slope at zero
   slip is ``C_N``. Load sensitivity (thesis 4.1-4.2: the cornering force grows
   less than proportionally with load), by power laws about the wheel's static
   load N0: peak ``D = mu N0 (N / N0)^p`` and cornering stiffness
-  ``C_N = C (N / N0)^q``, exponents p, q in (0, 1]; at N = N0 the tyre has the
+  ``C_N = C (N / N0)^q``, p in (0, 1], q in [0, 1]; at N = N0 the tyre has the
   vehicle's cornering stiffness and peak ``mu N0``.
 
 The knee of the curve (thesis 3.5: "linear up to approximately 4 degrees") is
@@ -34,10 +37,14 @@ taken as the slip angle where the linear law reaches the friction limit,
 (thesis 5.4, fig 5.9: 5.7-11.5 N/N/rad): 4.0 deg for k = 11.5 and mu = 0.8.
 
 Combined slip (``friction_ellipse``): the longitudinal force (drive, rolling
-slip) and the lateral force share the grip; when ``(F_x / F_x,max)^2 +
-(F_y / F_y,max)^2 > 1`` both are scaled by the same factor onto the ellipse
-(the force keeps its direction). ``F_y,max`` is the lateral peak and
-``F_x,max = ratio * F_y,max`` (``Vehicle.tyre_longitudinal_peak_ratio``).
+slip) and the lateral force share the grip, ``(F_x / F_x,max)^2 +
+(F_y / F_y,max)^2 <= 1``, with ``F_y,max`` the lateral peak and ``F_x,max =
+ratio * F_y,max`` (``Vehicle.tyre_longitudinal_peak_ratio``). The side force
+has priority: it is the pure-slip law's, and the longitudinal force is cut to
+what the ellipse leaves (a driven wheel then spins up rather than the axle
+losing side grip; why: with the side force scaled down instead, a rear-driven
+car at constant speed always loses the rear first, since at the limit both
+axles use the same share of their grip and the rear also carries the drive).
 """
 
 from __future__ import annotations
@@ -83,13 +90,13 @@ def load_scaled(model, c_n_per_rad, mu, load_n, nominal_load_n, peak_exponent, s
     """(cornering stiffness, lateral peak) of one tyre at load N (module docstring)."""
     if load_n <= 0.0:
         return c_n_per_rad, 0.0
-    if model == PACEJKA and nominal_load_n > 0.0:
-        ratio = load_n / nominal_load_n
-        return (
-            c_n_per_rad * ratio**stiffness_exponent,
-            mu * nominal_load_n * ratio**peak_exponent,
-        )
-    return c_n_per_rad, mu * load_n
+    if model == LINEAR or nominal_load_n <= 0.0:
+        return c_n_per_rad, mu * load_n
+    ratio = load_n / nominal_load_n
+    c = c_n_per_rad * ratio**stiffness_exponent
+    if model == PACEJKA:
+        return c, mu * nominal_load_n * ratio**peak_exponent
+    return c, mu * load_n
 
 
 @numba.njit(cache=True)
@@ -107,16 +114,20 @@ def lateral_force(
 
 @numba.njit(cache=True)
 def friction_ellipse(fx, fy, fx_max, fy_max):
-    """(F_x, F_y) scaled onto the ellipse (F_x/F_x,max)^2 + (F_y/F_y,max)^2 = 1 if outside."""
+    """(F_x, F_y) inside the ellipse (F_x/F_x,max)^2 + (F_y/F_y,max)^2 <= 1, side force first.
+
+    The pure-slip side force (already within F_y,max) is kept; the longitudinal force is
+    limited to what the ellipse leaves, ``F_x,max sqrt(1 - (F_y/F_y,max)^2)``.
+    """
     if fx_max <= 0.0 or fy_max <= 0.0:
         return 0.0, 0.0
-    u = fx / fx_max
+    if abs(fy) > fy_max:
+        fy = math.copysign(fy_max, fy)
     w = fy / fy_max
-    e = u * u + w * w
-    if e <= 1.0:
-        return fx, fy
-    s = 1.0 / math.sqrt(e)
-    return fx * s, fy * s
+    room = fx_max * math.sqrt(max(1.0 - w * w, 0.0))
+    if abs(fx) > room:
+        fx = math.copysign(room, fx)
+    return fx, fy
 
 
 def knee_slip_rad(c_n_per_rad: float, mu: float, load_n: float) -> float:

@@ -65,11 +65,11 @@ class Vehicle:
     (4.7)-(4.8)), ``fiala`` (brush model, peak ``mu N``) or ``pacejka`` (magic
     formula). ``tyre_pacejka_shape`` (S, in [1, 2)) and
     ``tyre_pacejka_curvature`` (E, < 1) shape the magic formula;
-    ``tyre_peak_load_exponent`` (p, in (0, 1]) and
-    ``tyre_stiffness_load_exponent`` (q, in [0, 1]) give its load sensitivity,
-    peak ``mu N0 (N/N0)^p`` and cornering stiffness ``C (N/N0)^q`` about the
-    wheel's static load N0 (1: proportional to load; smaller: less than
-    proportional, thesis 4.1-4.2). ``tyre_longitudinal_peak_ratio`` (in (0, 3])
+    ``tyre_peak_load_exponent`` (p, in (0, 1], pacejka; fiala's peak is mu N)
+    and ``tyre_stiffness_load_exponent`` (q, in [0, 1], fiala and pacejka) give
+    the load sensitivity, peak ``mu N0 (N/N0)^p`` and cornering stiffness
+    ``C (N/N0)^q`` about the wheel's static load N0 (1: proportional to load;
+    smaller: less than proportional, thesis 4.1-4.2). ``tyre_longitudinal_peak_ratio`` (in (0, 3])
     is the friction ellipse's longitudinal semi-axis over the lateral peak
     (fiala and pacejka). All dimensionless; ``tyre_friction_coefficient`` is mu.
 

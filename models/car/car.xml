@@ -55,8 +55,8 @@
       <body name="sprung" pos="0 0 -0.45">
         <joint name="roll" class="roll"/>
         <inertial pos="0 0 0.45" mass="120" diaginertia="7.49 14.8 14.8"/>
-        <geom name="shell" class="visual" type="box" size="2.25 0.9 0.7" pos="0 0 0.655" rgba="0.85 0.55 0.1 0.6"/>
-        <geom name="shell_collision" class="collision" type="box" size="2.25 0.9 0.7" pos="0 0 0.655"/>
+        <geom name="shell" class="visual" type="box" size="2.25 0.9 0.7" pos="0 0 0.82" rgba="0.85 0.55 0.1 0.6"/>
+        <geom name="shell_collision" class="collision" type="box" size="2.25 0.9 0.7" pos="0 0 0.82"/>
       </body>
       <body name="front_left_unit" pos="1.1 0.75 -0.25">
         <joint name="front_left_steer" class="steer"/>

@@ -274,17 +274,20 @@ def build_spec(vehicle: Vehicle, physics_dt_s: float = 0.001) -> tuple[mujoco.Mj
     for name in ("shell", "shell_collision"):
         g = spec.geom(name)
         g.size = half
-        # shell centred at the CG height (lifted if that would put it below 10 % of the CG
-        # height, a car's body): it reaches the floor only if the body rolls over
+        # shell centred at the CG height (or lifted, shell_lift_m): it reaches the floor only
+        # if the body rolls over
         g.pos = np.array([0.0, 0.0, h_roll + shell_lift_m(v)])
     _equalise_contact_compliance(spec, designs, v)
     return spec, designs
 
 
 def shell_lift_m(v: Vehicle) -> float:
-    """Height of the body box's centre above the CG: zero unless its bottom would come
-    within 10 % of the CG height of the ground (a car's 1.4 m body on a 0.55 m CG)."""
-    return max(0.0, 0.5 * v.body_height_m - 0.9 * v.cg_height_m)
+    """Height of the body box's centre above the CG: zero unless the box centred at the CG
+    would reach through the floor (a car's 1.4 m body on a 0.55 m CG); then lifted to a
+    ground clearance of 40 % of the CG height, so that only a roll-over makes it touch."""
+    if 0.5 * v.body_height_m < v.cg_height_m:
+        return 0.0
+    return 0.5 * v.body_height_m - 0.6 * v.cg_height_m
 
 
 def _equalise_contact_compliance(

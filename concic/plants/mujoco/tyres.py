@@ -35,6 +35,10 @@ load N. Per wheel and physics step the kernel computes, in the wheel frame
 * a wheel in the air (N = 0) carries nothing; below ``load_floor_n`` the
   tyre's forces fade linearly with N, so lift-off is continuous.
 
+Not cached on disk: numba's cache is keyed on this file alone, so a kernel cached here
+would keep calling a stale copy of the ``concic.dynamics.tyres`` functions after they
+change (measured: it did). Compiling costs about a second per process.
+
 Casters are the same wheel with their own small cornering stiffness, no drive
 torque and a free swivel: their side force at the trailing contact turns them
 into the direction of travel.
@@ -126,7 +130,7 @@ class TyreModel:
 ) = range(13)
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=False, inline="always")
 def wheel_force(
     v_h, v_l, spin, load, torque, radius, c_lat, c_long, j_spin, m_lat, load_floor, s, n0=0.0
 ):
@@ -180,7 +184,7 @@ def wheel_force(
     return fx, fy, f_roll, beta
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=False)
 def wheel_forces(v_h, v_l, spin, load, torque, ftab, s, out):
     """``wheel_force`` over arrays of wheels; out[:, :4] = F_x, F_y, F_R, beta."""
     for i in range(v_h.shape[0]):
@@ -205,7 +209,7 @@ def wheel_forces(v_h, v_l, spin, load, torque, ftab, s, out):
         out[i, 3] = beta
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=False)
 def apply_tyre_forces(
     itab, ftab, s, xipos, xmat, cvel, subtree_com, qvel, ctrl, sensordata, xfrc, wout
 ):
