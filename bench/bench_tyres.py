@@ -12,9 +12,11 @@ the ratio of the best (least disturbed) rates.
   the compiled mj_step1 / speed loop / tyre kernel / mj_step2 loop;
 * ``tyres_logged``: the same, filling the per-step signal buffer ``out``;
 * ``loop_only``: the plant's compiled loop with the tyre kernel switched off,
-  to show what the loop itself costs.
+  to show what the loop itself costs;
+* ``tyres_fiala``, ``tyres_pacejka``: ``tyres`` with the vehicle's
+  ``tyre_model`` set to the saturating laws (reported, no goal).
 
-Goal (issue 3): ``tyres / bare >= 0.8``.
+Goal (issue 3): ``tyres / bare >= 0.8`` with the default (linear) tyres.
 """
 
 from __future__ import annotations
@@ -60,21 +62,26 @@ def main() -> dict:
     vehicle = PRESETS["concic3"]
     plant = MujocoPlant(vehicle, 0.001)
     bare_plant = MujocoPlant(vehicle, 0.001, tyre_forces=False)
+    law_plants = {
+        law: MujocoPlant(vehicle.replace(tyre_model=law), 0.001) for law in ("fiala", "pacejka")
+    }
     _, bare = _bare(plant.model)
     runners = {
         "bare": bare,
         "tyres": _plant_runner(plant, logged=False),
         "tyres_logged": _plant_runner(plant, logged=True),
         "loop_only": _plant_runner(bare_plant, logged=False),
+        **{f"tyres_{law}": _plant_runner(p, logged=False) for law, p in law_plants.items()},
     }
-    for p in (plant, bare_plant):
+    plants = (plant, bare_plant, *law_plants.values())
+    for p in plants:
         p.reset(Pose2D(), SPEED_MPS)
     for run in runners.values():  # warm-up: numba compilation, caches
         run()
     rates: dict[str, list[float]] = {k: [] for k in runners}
     order = list(runners)
     for r in range(ROUNDS):
-        for p in (plant, bare_plant):  # keep every variant near the start, at 1 m/s
+        for p in plants:  # keep every variant near the start, at 1 m/s
             p.reset(Pose2D(), SPEED_MPS)
         for name in order[r % len(order) :] + order[: r % len(order)]:
             t0 = time.perf_counter()
@@ -96,6 +103,8 @@ def main() -> dict:
         "ratio_tyres_over_bare": paired("tyres"),
         "ratio_tyres_over_bare_best": best["tyres"] / best["bare"],
         "ratio_tyres_logged_over_bare": paired("tyres_logged"),
+        "ratio_tyres_fiala_over_bare": paired("tyres_fiala"),
+        "ratio_tyres_pacejka_over_bare": paired("tyres_pacejka"),
         "goal_ratio": 0.8,
     }
     result["goal_met"] = result["ratio_tyres_over_bare"] >= 0.8
@@ -106,7 +115,9 @@ def main() -> dict:
         )
     print(
         f"  ratio tyres/bare: paired median {result['ratio_tyres_over_bare']:.3f}, "
-        f"best {result['ratio_tyres_over_bare_best']:.3f} (goal >= 0.8)"
+        f"best {result['ratio_tyres_over_bare_best']:.3f} (goal >= 0.8); fiala "
+        f"{result['ratio_tyres_fiala_over_bare']:.3f}, pacejka "
+        f"{result['ratio_tyres_pacejka_over_bare']:.3f}"
     )
     return result
 

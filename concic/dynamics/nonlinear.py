@@ -43,6 +43,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 from concic.core.units import GRAVITY_MPS2
@@ -260,30 +261,74 @@ def _four_wheel_nonlinear_tyres(p: FourWheelParams, beta, cd, sd, fx_slip, roll_
     the thesis neglects it, but a load-dependent tyre cannot (MuJoCo has it).
     """
     v = p.vehicle
-    m, f_r = v.mass_kg, v.rolling_resistance
-    n0, n1, n_roll = p.load_static_n, p.load_per_accel, p.load_per_roll_moment
     gravity_moment = v.sprung_mass_kg * GRAVITY_MPS2 * v.roll_arm_m * float(phi)
-    n = len(beta)
-    a_u = f_w = 0.0
-    fx = np.zeros(n)
-    fy = np.zeros(n)
-    load = n0.copy()
+    law = np.array(
+        [
+            v.tyre_friction_coefficient,
+            v.tyre_pacejka_shape,
+            v.tyre_pacejka_curvature,
+            v.tyre_peak_load_exponent,
+            v.tyre_stiffness_load_exponent,
+            v.tyre_longitudinal_peak_ratio,
+            v.mass_kg,
+            v.rolling_resistance,
+            v.cg_height_m,
+            gravity_moment,
+        ]
+    )
+    fx = np.zeros(len(beta))
+    fy = np.zeros(len(beta))
+    load = np.zeros(len(beta))
+    a_u = _four_wheel_tyre_solve(
+        p.tyre_code,
+        np.asarray(beta, dtype=float),
+        p.stiffness,
+        p.load_static_n,
+        p.load_per_accel,
+        p.load_per_roll_moment,
+        np.asarray(fx_slip, dtype=float),
+        np.asarray(roll_sign, dtype=float),
+        np.asarray(cd, dtype=float),
+        np.asarray(sd, dtype=float),
+        law,
+        fx,
+        fy,
+        load,
+    )
+    return a_u, load, fx, fy
+
+
+# not cached on disk: it calls concic.dynamics.tyres, which numba's cache would not track
+@numba.njit(cache=False)
+def _four_wheel_tyre_solve(
+    code, beta, stiffness, n0, n1, n_roll, fx_slip, roll_sign, cd, sd, law, fx, fy, load
+):
+    """Fixed point of loads <-> forces (``_four_wheel_nonlinear_tyres``); fills fx, fy, load."""
+    mu, shape, curv, p_exp, q_exp, long_ratio = law[0], law[1], law[2], law[3], law[4], law[5]
+    m, f_r, h_cg, gravity_moment = law[6], law[7], law[8], law[9]
+    a_u = 0.0
+    f_w = 0.0
     for _ in range(_FIXED_POINT_ITERATIONS):
-        load = np.maximum(n0 + n1 * a_u + n_roll * (gravity_moment - v.cg_height_m * f_w), 0.0)
-        for i in range(n):
-            fx[i], fy[i] = _tyre(
-                v, p.tyre_code, beta[i], p.stiffness[i], load[i], n0[i], fx_slip[i]
+        f_u_new = 0.0
+        f_w_new = 0.0
+        for i in range(beta.shape[0]):
+            load[i] = max(n0[i] + n1[i] * a_u + n_roll[i] * (gravity_moment - h_cg * f_w), 0.0)
+            side, peak = tl.lateral_force(
+                code, beta[i], stiffness[i], mu, load[i], n0[i], shape, curv, p_exp, q_exp
             )
-        total_x = fx - f_r * load * roll_sign
-        a_new = float(np.sum(total_x * cd - fy * sd)) / m
-        fw_new = float(np.sum(total_x * sd + fy * cd))
-        done = abs(a_new - a_u) <= 1e-12 * (1.0 + abs(a_u)) and abs(fw_new - f_w) <= 1e-9 * (
+            fx[i], fy[i] = tl.friction_ellipse(fx_slip[i], side, long_ratio * peak, peak)
+            total_x = fx[i] - f_r * load[i] * roll_sign[i]
+            f_u_new += total_x * cd[i] - fy[i] * sd[i]
+            f_w_new += total_x * sd[i] + fy[i] * cd[i]
+        a_new = f_u_new / m
+        done = abs(a_new - a_u) <= 1e-12 * (1.0 + abs(a_u)) and abs(f_w_new - f_w) <= 1e-9 * (
             1.0 + abs(f_w)
         )
-        a_u, f_w = a_new, fw_new
+        a_u = a_new
+        f_w = f_w_new
         if done:
             break
-    return a_u, load, fx.copy(), fy.copy()
+    return a_u
 
 
 def _friction_limited(m, f_r, mu, wheels, a_u):
