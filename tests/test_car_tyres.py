@@ -99,3 +99,19 @@ def test_double_lane_change_at_speed_with_each_tyre_model(model):
     c = cmp.compare(v, m, "mujoco", ["nonlinear4w", "linear2"])
     assert c.results["nonlinear4w"].adequate
     assert c.results["linear2"].adequate == (model == "linear")
+
+
+def test_cli_ramp_reports_where_each_model_departs(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # the default output folder, runs/compare/...
+    from concic.cli import main
+
+    car = str(CAR_FILES / "car_thesis_fiala.toml")
+    args = ["compare", "--vehicle", car, "--manoeuvre", "ramp", "--speed", "15"]
+    rc = main([*args, "--sim", "nonlinear3", "--models", "linear2", "--duration", "4"])
+    out = capsys.readouterr().out
+    assert rc == 0
+    assert "ramp: sim peak lateral acceleration" in out and "tyre model fiala" in out
+    assert "linear2      lateral acceleration departs by > 10 % at" in out
+    rc = main([*args, "--sim", "nonlinear3", "--frequency", "1"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "sine and double_lane_change only" in err and err.count("\n") == 1
