@@ -58,7 +58,7 @@ from concic.dynamics import linear as lin
 from concic.plants import PLANT_KINDS, make_plant
 from concic.vehicles import Axle, Vehicle
 
-MANOEUVRES = ("step", "sine", "double_lane_change")
+MANOEUVRES = ("step", "sine", "double_lane_change", "ramp")
 STEER_MODES = ("front", "rear", "both", "counter")
 MODEL_KINDS = ("nonlinear4w", "nonlinear3", "nonlinear2", "linear3", "linear2")
 LINEAR_KINDS = ("linear3", "linear2")
@@ -84,6 +84,7 @@ SUMMARY_KEYS = {
 _NO_ROLL = ("nonlinear2", "linear2")
 DEFAULT_STEP_AMPLITUDE_RAD = math.radians(2.0)
 DEFAULT_SINE_FREQUENCY_HZ = 0.5
+DEFAULT_RAMP_DURATION_S = 10.0
 
 
 # --- manoeuvres ------------------------------------------------------------------
@@ -114,6 +115,8 @@ class Manoeuvre:
         tau = t - self.start_s
         if self.kind == "step":
             return (tau >= 0).astype(float)
+        if self.kind == "ramp":
+            return np.clip(tau / (self.duration_s - self.start_s), 0.0, 1.0)
         period = 1.0 / self.frequency_hz
         if self.kind == "sine":
             return np.where(tau >= 0, np.sin(2 * math.pi * tau / period), 0.0)
@@ -221,6 +224,10 @@ def make_manoeuvre(
       linearised kinematic vehicle sideways by twice its body width (the
       ISO 3888-1 proportions of a 1.8 m wide car on a 3.5 m offset). An
       amplitude beyond the steer limit is clipped and ``steer_limited`` set.
+    * ramp: steer rising linearly from zero at ``start_s`` to ``amplitude``
+      (default three times the kinematic steer ``L mu g / V^2`` of a mu g turn,
+      within the steer limit) at the end (default 10 s): a quasi-static sweep of
+      lateral acceleration through tyre saturation. No steady state.
     """
     if kind not in MANOEUVRES:
         raise ParameterError("manoeuvre", f"must be one of {', '.join(MANOEUVRES)}, got {kind!r}")
@@ -242,7 +249,7 @@ def make_manoeuvre(
         )
     if frequency_hz is not None and not (math.isfinite(frequency_hz) and 0 < frequency_hz <= 50):
         raise ParameterError("frequency", f"must be in (0, 50] Hz, got {frequency_hz!r}")
-    if kind == "step" and frequency_hz is not None:
+    if kind in ("step", "ramp") and frequency_hz is not None:
         raise ParameterError("frequency", "applies to sine and double_lane_change only")
     settle = settle_time_s(v, speed)
 
@@ -253,6 +260,15 @@ def make_manoeuvre(
         length = settle / 0.75
         steady_from = start_s + 0.75 * length
         freq = None
+    elif kind == "ramp":
+        # to three times the kinematic steer of a mu g turn (or the steer limit): far past
+        # the tyres' saturation, where the linear models keep rising
+        mu_g = v.tyre_friction_coefficient * GRAVITY_MPS2
+        amp = min(3.0 * v.wheelbase_m * mu_g / speed**2, limit)
+        if amplitude_rad is not None:
+            amp = amplitude_rad
+        length = DEFAULT_RAMP_DURATION_S
+        steady_from = freq = None
     elif kind == "sine":
         amp = DEFAULT_STEP_AMPLITUDE_RAD if amplitude_rad is None else amplitude_rad
         freq = DEFAULT_SINE_FREQUENCY_HZ if frequency_hz is None else frequency_hz
@@ -609,6 +625,23 @@ def compare_traces(
     return ModelResult(model.model, outputs, path, not failed, tuple(failed))
 
 
+def departure_accel_mps2(sim: Trace, model: Trace, tolerance: float) -> float | None:
+    """The sim's lateral acceleration where the model's first departs from it by more than
+    ``tolerance`` (relative), or None if it never does.
+
+    For a ramp steer this is where a model stops describing the vehicle: the thesis puts
+    the linear models' limit near 0.3 g (tyres linear up to about 4 deg, 4.1-4.2). Samples
+    below 0.05 g are skipped (their relative errors are ratios of small numbers).
+    """
+    a_sim = sim.signals["lateral_accel_mps2"]
+    a_model = model.signals["lateral_accel_mps2"]
+    floor = 0.05 * GRAVITY_MPS2
+    for a, b in zip(a_sim, a_model, strict=True):
+        if abs(a) >= floor and abs(b - a) > tolerance * abs(a):
+            return float(abs(a))
+    return None
+
+
 # --- the whole comparison -------------------------------------------------------
 
 
@@ -854,6 +887,20 @@ def format_report(c: Comparison) -> str:
         f"  (errors relative to the sim's value, or to {SIGNIFICANCE:g} x the output's reference "
         "scale where the sim's value is smaller; the JSON has both)"
     )
+    if m.kind == "ramp":
+        mu_g = c.vehicle.tyre_friction_coefficient * GRAVITY_MPS2
+        peak = float(np.max(np.abs(c.sim.signals["lateral_accel_mps2"])))
+        lines.append(
+            f"  ramp: sim peak lateral acceleration {peak / GRAVITY_MPS2:.3f} g "
+            f"({peak / mu_g:.3f} mu g, tyre model {c.vehicle.tyre_model})"
+        )
+        for name, tr in c.traces.items():
+            a = departure_accel_mps2(c.sim, tr, c.tolerance.rms_over_peak)
+            where = "never" if a is None else f"at {a / GRAVITY_MPS2:.3f} g"
+            lines.append(
+                f"    {name:<12} lateral acceleration departs by > "
+                f"{100 * c.tolerance.rms_over_peak:g} % {where}"
+            )
     if c.unavailable:
         lines.append(f"  not available in this installation: {', '.join(c.unavailable)}")
     return "\n".join(lines)

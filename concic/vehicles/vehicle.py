@@ -68,6 +68,8 @@ _STIFFNESS = dict(low=0.0, high=1e10, low_inclusive=False)  # rigid-tyre limit s
 _SPEED = dict(low=0.0, high=100.0, low_inclusive=False)
 _NAME = dict(max_bytes=MAX_NAME_BYTES, name_like=True)
 _LAYOUTS = tuple(str(layout) for layout in Layout)
+TYRE_MODELS = ("linear", "fiala", "pacejka")
+"""Lateral tyre laws (concic.dynamics.tyres); the index is the compiled kernel's code."""
 
 
 @dataclass(frozen=True)
@@ -80,6 +82,26 @@ class Vehicle:
     and ``cornering_stiffness_rear_n_per_rad`` are the left and right drive
     wheels' stiffness. For ``tricycle`` and ``car``, ``half_track_m`` is the
     half track of the fixed (rear) axle and of both axles respectively.
+
+    Tyre model (``concic.dynamics.tyres``; the same law in the analytical models
+    and the MuJoCo kernel): ``tyre_model`` is ``linear`` (default, thesis
+    (4.7)-(4.8)), ``fiala`` (brush model, peak ``mu N``) or ``pacejka`` (magic
+    formula). ``tyre_pacejka_shape`` (S, in [1, 2)) and
+    ``tyre_pacejka_curvature`` (E, < 1) shape the magic formula;
+    ``tyre_peak_load_exponent`` (p, in (0, 1], pacejka; fiala's peak is mu N)
+    and ``tyre_stiffness_load_exponent`` (q, in [0, 1], fiala and pacejka) give
+    the load sensitivity, peak ``mu N0 (N/N0)^p`` and cornering stiffness
+    ``C (N/N0)^q`` about the wheel's static load N0 (1: proportional to load;
+    smaller: less than proportional, thesis 4.1-4.2). ``tyre_longitudinal_peak_ratio`` (in (0, 3])
+    is the friction ellipse's longitudinal semi-axis over the lateral peak
+    (fiala and pacejka). All dimensionless; ``tyre_friction_coefficient`` is mu.
+
+    ``front_roll_stiffness_share`` (car layout, in (0, 1), default 0.5): the
+    front axle's share of the lateral load transfer, set by the tyres'
+    vertical stiffness (``contact_stiffness_weights``). It leaves the static
+    loads alone (two axles: statically determinate) and only matters for
+    load-dependent tyres: a front-biased share makes a car understeer at the
+    limit, as real cars are set up.
     """
 
     # Each field is declared once (concic.core.schema.spec): default, range, meaning; the
@@ -137,6 +159,33 @@ class Vehicle:
     body_height_m: float = spec(0.5, "body height", **_LENGTH)
     nominal_speed_mps: float = spec(1.0, "typical operating speed", **_SPEED)
     max_speed_mps: float = spec(2.0, "top speed, >= nominal_speed_mps", **_SPEED)
+    tyre_model: str = spec(
+        "linear", "lateral tyre law (concic.dynamics.tyres; linear = thesis (4.7)-(4.8))",
+        choices=TYRE_MODELS,
+    )  # fmt: skip
+    tyre_pacejka_shape: float = spec(
+        1.3, "magic-formula shape factor S (pacejka)", low=1.0, high=2.0, high_inclusive=False
+    )
+    tyre_pacejka_curvature: float = spec(
+        -0.5, "magic-formula curvature factor E (pacejka)", low=-10.0, high=1.0,
+        high_inclusive=False,
+    )  # fmt: skip
+    tyre_peak_load_exponent: float = spec(
+        0.9, "p: peak force mu N0 (N/N0)^p (pacejka; fiala's peak is mu N)", low=0.0, high=1.0,
+        low_inclusive=False,
+    )  # fmt: skip
+    tyre_stiffness_load_exponent: float = spec(
+        0.8, "q: cornering stiffness C (N/N0)^q about the static load N0 (fiala, pacejka)",
+        low=0.0, high=1.0,
+    )  # fmt: skip
+    tyre_longitudinal_peak_ratio: float = spec(
+        1.0, "friction ellipse: longitudinal over lateral peak (fiala, pacejka)", low=0.0,
+        high=3.0, low_inclusive=False,
+    )  # fmt: skip
+    front_roll_stiffness_share: float = spec(
+        0.5, "car: the front axle's share of the lateral load transfer", low=0.0, high=1.0,
+        low_inclusive=False, high_inclusive=False,
+    )  # fmt: skip
     assumed: bool = spec(False, "true when the parameter set is assumed, not measured")
     note: str = spec("", "free text", max_bytes=4096)
 
@@ -265,6 +314,15 @@ class Vehicle:
                     WheelSpec("rear_right", -b, -d, r, c_r / 2, None, True, False),
                 )
         raise AssertionError(self.layout)
+
+    def contact_stiffness_weights(self) -> tuple[float, ...]:
+        """Relative vertical stiffness of each contact of ``wheels()`` (1: all equal)."""
+        share = self.front_roll_stiffness_share
+        if self.layout is not Layout.CAR or share == 0.5:
+            return tuple(1.0 for _ in self.wheels())
+        return tuple(
+            2.0 * (share if w.steered is Axle.FRONT else 1.0 - share) for w in self.wheels()
+        )
 
     def replace(self, **changes: Any) -> Vehicle:
         return dataclasses.replace(self, **changes)

@@ -52,6 +52,7 @@ TEMPLATES: dict[Layout, str] = {
     Layout.DOUBLE_STEER: "concic3",
     Layout.TRICYCLE: "tricycle",
     Layout.DIFFDRIVE: "diffdrive",
+    Layout.CAR: "car",
 }
 
 # Wheel-part mass fractions of the unsprung mass, and geometry ratios; design choices of
@@ -273,27 +274,44 @@ def build_spec(vehicle: Vehicle, physics_dt_s: float = 0.001) -> tuple[mujoco.Mj
     for name in ("shell", "shell_collision"):
         g = spec.geom(name)
         g.size = half
-        # shell centred at the CG height: it reaches the floor only if the body rolls over
-        g.pos = np.array([0.0, 0.0, h_roll])
+        # shell centred at the CG height (or lifted, shell_lift_m): it reaches the floor only
+        # if the body rolls over
+        g.pos = np.array([0.0, 0.0, h_roll + shell_lift_m(v)])
     # the templates' home keyframe holds one activation per lagged steer servo; a lag-free
     # vehicle (steer_lag_s = 0) has none, and a keyframe of the wrong act size will not compile
     n_act = sum(a.dyntype != mujoco.mjtDyn.mjDYN_NONE for a in spec.actuators)
     for key in spec.keys:
         key.act = np.zeros(n_act)
-    _equalise_contact_compliance(spec, designs)
+    _equalise_contact_compliance(spec, designs, v)
     return spec, designs
 
 
-def _equalise_contact_compliance(spec: mujoco.MjSpec, designs: tuple[WheelDesign, ...]) -> None:
-    """Same vertical compliance at every tyre (module docstring): solref ~ sqrt(invweight0)."""
+def shell_lift_m(v: Vehicle) -> float:
+    """Height of the body box's centre above the CG: zero unless the box centred at the CG
+    would reach through the floor (a car's 1.4 m body on a 0.55 m CG); then lifted to a
+    ground clearance of 40 % of the CG height, so that only a roll-over makes it touch."""
+    if 0.5 * v.body_height_m < v.cg_height_m:
+        return 0.0
+    return 0.5 * v.body_height_m - 0.6 * v.cg_height_m
+
+
+def _equalise_contact_compliance(
+    spec: mujoco.MjSpec, designs: tuple[WheelDesign, ...], vehicle: Vehicle
+) -> None:
+    """Same vertical compliance at every tyre (module docstring): solref ~ sqrt(invweight0);
+    scaled by ``Vehicle.contact_stiffness_weights`` (a car's roll-stiffness distribution)."""
     probe = spec.compile()
     invweight = np.array(
         [probe.body_invweight0[probe.body(wd.parts.wheel_body).id][0] for wd in designs]
     )
     imp = _CONTACT_IMPEDANCE
-    for wd, inv_w in zip(designs, invweight, strict=True):
+    weights = np.asarray(vehicle.contact_stiffness_weights())
+    # stiffness ~ weight / (invweight0 timeconst^2): the stiffest contact keeps the base value
+    scale = np.sqrt(invweight.max() / invweight) * np.sqrt(weights.max() / weights)
+    scale /= scale.min() if np.any(weights != 1.0) else 1.0
+    for wd, k in zip(designs, scale, strict=True):
         tyre = spec.geom(wd.parts.tyre_geom)
-        tyre.solref = np.array([_CONTACT_TIMECONST_S * math.sqrt(invweight.max() / inv_w), 1.0])
+        tyre.solref = np.array([_CONTACT_TIMECONST_S * k, 1.0])
         tyre.solimp = np.array([imp, imp, 0.001, 0.5, 2.0])
         tyre.solmix = 1e6  # the tyre's parameters, not the floor's, define the contact
 
