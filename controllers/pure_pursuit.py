@@ -11,12 +11,14 @@ with alpha the bearing of the goal in the body frame. Look-ahead:
 l_d = max(min_lookahead_m, l_0 + lookahead_time_s * |V|), with l_0 = lookahead_m when set.
 
 By default l_0 comes from the vehicle, since one number cannot serve a 0.8 m AGV and a car:
-l_0 = max(L, sqrt(2) V T), T the steering lag plus the slowest time constant of the 2-DOF
-model at speed V (``response_time_s``). The linearised loop below has
-omega_n = sqrt(2) V / l_d, so the speed term keeps omega_n <= 1 / T: the dynamics pure pursuit
-ignores cost it at most about 45 degrees of phase at the loop's bandwidth. A look-ahead
-shorter than the wheelbase makes the gain 2 L / l_d^2 saturate the steering. CONCIC III
-(L = 0.8 m, T <= 0.15 s up to its 2 m/s) gets l_0 = L = 0.8 m at every speed.
+l_0 = max(L, sqrt(2) V T, V t_r), T the steering lag plus the slowest time constant of the
+2-DOF model at speed V (``response_time_s``), t_r = 0.4 s. The linearised loop below has
+omega_n = sqrt(2) V / l_d, so the T term keeps omega_n <= 1 / T: the dynamics pure pursuit
+ignores cost it at most about 45 degrees of phase at the loop's bandwidth. The t_r term bounds
+what an offset e asks of the tyres: curvature 2 e / l_d^2, so a lateral acceleration
+2 e V^2 / l_d^2 <= 2 e / t_r^2 = 12.5 e / s^2 (2.5 m/s^2 for 20 cm). A look-ahead shorter than
+the wheelbase makes the gain 2 L / l_d^2 saturate the steering. CONCIC III (L = 0.8 m,
+T <= 0.15 s up to its 2 m/s) gets l_0 = L = 0.8 m at every speed.
 
 Linearised on a straight path (rear-axle offset y, heading error theta;
 goal lateral coordinate in the body frame -(y + l_d theta)):
@@ -48,7 +50,7 @@ class PurePursuitParams(Params):
     lookahead_m: float | None = param(
         None,
         "fixed part of the look-ahead distance l_d (m); default: from the vehicle, "
-        "max(L, sqrt(2) V T) with T the vehicle's response time at V",
+        "max(L, sqrt(2) V T, 0.4 s V) with T the vehicle's response time at V",
         low=0.0,
     )
     lookahead_time_s: float = param(
@@ -57,9 +59,14 @@ class PurePursuitParams(Params):
     min_lookahead_m: float = param(0.2, "lower bound of l_d (m)", low=0.0, low_inclusive=False)
 
 
+LOOKAHEAD_TIME_S = 0.4
+"""t_r of the default look-ahead (module docstring)."""
+
+
 def vehicle_lookahead_m(vehicle: Vehicle, speed_mps: float) -> float:
     """The default fixed look-ahead l_0 = max(L, sqrt(2) V T) of the module docstring."""
     reach_m = math.sqrt(2.0) * speed_mps * response_time_s(vehicle, speed_mps)
+    reach_m = max(reach_m, LOOKAHEAD_TIME_S * speed_mps)
     return max(vehicle.wheelbase_m, min(reach_m, 1e6))  # an unstable vehicle: look far
 
 
