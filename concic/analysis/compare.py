@@ -52,7 +52,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from concic.core.errors import InputError, ParameterError
-from concic.core.types import BODY_SIGNALS, Plant, Pose2D, SteerCommand, VehicleState, signal_names
+from concic.core.types import BODY_SIGNALS, Plant, SteerCommand
 from concic.core.units import GRAVITY_MPS2
 from concic.dynamics import linear as lin
 from concic.plants import PLANT_KINDS, make_plant
@@ -323,11 +323,16 @@ def sample_times(m: Manoeuvre, sample_dt_s: float) -> np.ndarray:
 def run_plant(
     plant: Plant, m: Manoeuvre, sample_dt_s: float, name: str, has_roll: bool = True
 ) -> Trace:
-    """Drive ``plant`` through the manoeuvre; one sample per command interval.
+    """Drive ``plant`` through the manoeuvre on the closed loop, commands given from outside.
 
-    Sample 0 is the reset state; sample k (k >= 1) is the plant's signal row
-    after the last physics step of interval k-1, i.e. at t_k.
+    The manoeuvre is open loop: a ``concic.run.closed_loop.ClosedLoop`` along a
+    straight reference (the start heading, no end) holds each command for one
+    sample. Sample 0 is the reset state; sample k (k >= 1) is the plant's
+    signal row after the last physics step of interval k-1, i.e. at t_k.
     """
+    from concic.paths.shapes import straight
+    from concic.run.closed_loop import ClosedLoop
+
     dt = plant.physics_dt_s
     n_sub = round(sample_dt_s / dt)
     if n_sub < 1 or abs(n_sub * dt - sample_dt_s) > 1e-9 * sample_dt_s:
@@ -340,17 +345,27 @@ def run_plant(
     cmds = m.commands(times[:-1])
     n_body = len(BODY_SIGNALS)
     rows = np.empty((len(times), n_body))
-    rows[0] = _body_row(plant.reset(Pose2D(), m.speed_mps))
-    out = np.empty((n_sub, len(signal_names(plant.wheel_names))))
+    reach_m = 2.0 * abs(m.speed_mps) * float(times[-1]) + 10.0
+    loop = ClosedLoop(
+        plant,
+        straight(reach_m),
+        getattr(plant, "vehicle", None),
+        duration_s=float(times[-1]),
+        control_dt_s=sample_dt_s,
+        speed_mps=m.speed_mps,
+        stop_at_path_end=False,
+        physics_rows=True,
+    )
+    rows[0] = _body_row(loop.reset())
     for k, (d_f, d_r) in enumerate(cmds):
-        plant.step(SteerCommand(float(d_f), float(d_r), speed_mps=m.speed_mps), n_sub, out=out)
-        rows[k + 1] = out[-1, :n_body]
+        result = loop.step(SteerCommand(float(d_f), float(d_r), speed_mps=m.speed_mps))
+        rows[k + 1] = result.physics_rows[-1, :n_body]
     signals = {s: rows[:, BODY_SIGNALS.index(s)].copy() for s in TRACE_SIGNALS}
     return Trace(name, times, signals, has_roll)
 
 
-def _body_row(state: VehicleState) -> np.ndarray:
-    return np.array([float(getattr(state, s)) for s in BODY_SIGNALS])
+def _body_row(obs: Any) -> np.ndarray:
+    return np.array([float(getattr(obs.state, s)) for s in BODY_SIGNALS])
 
 
 def linear_matrices(v: Vehicle, kind: str, speed: float) -> tuple[np.ndarray, np.ndarray, int]:

@@ -1,36 +1,38 @@
-"""The minimal closed loop: plant + controller + path, sampled at the control rate.
+"""The one closed loop: plant + controller + path, stepped at the control rate.
 
-API
----
-``simulate(plant, controller, path, vehicle, *, duration_s, control_dt_s,
-initial_offset_m=0, initial_heading_error_rad=0, speed_mps,
-preview_distances_m=(0.5, 1.0, 2.0), stop_at_path_end=True, max_offset_m=None,
-hooks=None) -> ClosedLoopTrace``
+``ClosedLoop`` has dm_control's Environment shape: the plant is the Physics,
+the path with its stop rules is the Task, and the loop owns time::
 
-One control step: the plant's state is projected on the path (warm-started
-``PathTracker``), an ``Observation`` is formed (state, errors, preview at
-s + distances, the speed reference), the controller returns a ``Command``,
-and the plant holds it for ``control_dt_s / plant.physics_dt_s`` physics
-steps (which must be a whole number, else ``InputError``). The vehicle starts
-on the path at s = 0, displaced ``initial_offset_m`` to the left and turned by
-``initial_heading_error_rad``, at ``speed_mps``.
+    loop = ClosedLoop(plant, path, vehicle, controller=ctrl, duration_s=20.0,
+                      control_dt_s=0.01, speed_mps=1.0)
+    obs = loop.reset()                   # Observation at t = 0 (what the controller sees)
+    while not loop.done:
+        result = loop.step()             # None: the loop's controller acts on obs
+        # or loop.step(SteerCommand(...)) to drive it from outside (a notebook, an RL agent)
 
-The run ends at ``duration_s``, when an open path's end is reached
-(``stop_at_path_end``), or when |e_d| exceeds ``max_offset_m``; the trace's
-``stop_reason`` says which. Non-finite states raise ``SimulationError``.
+One control step: the command is held for ``control_dt_s / plant.physics_dt_s``
+physics steps (a whole number, else ``InputError``), then the plant's state
+is projected on the path (warm-started ``PathTracker``), an ``Observation``
+is formed (state, errors, preview at s + distances, the speed reference)
+and passed through ``measure`` (sensor noise, delay) before anyone sees it.
+The vehicle starts on the path at s = 0, displaced ``initial_offset_m`` to the
+left and turned by ``initial_heading_error_rad``, at ``speed_mps``.
 
-Trace rows are the control instants: row k holds the time, the state and
-errors seen at that instant and the command then applied (so the last row's
-command is the one that would follow).
+The loop ends (``done``) at ``duration_s`` (truncated), when an open path's
+end is reached (``stop_at_path_end``) or when |e_d| exceeds ``max_offset_m``
+(terminated); ``stop_reason`` says which. A non-finite state raises
+``SimulationError``.
 
-Extension points for the scenario runner (all optional, in ``Hooks``):
-- ``observe(obs) -> obs``: sensor noise, delay or quantisation on what the
-  controller sees (the trace records the true errors and state);
-- ``before_step(k, time_s, plant)``: disturbances (``plant.set_disturbance``);
-- ``after_step(k, obs, command, state, physics_rows)``: recording; with
-  ``Hooks.physics_rows = True`` the plant fills a per-physics-step buffer in
-  the ``concic.core.types.signal_names`` layout and it is passed here.
-The pieces (``start_pose``, ``observe``, ``command_row``) are public too.
+Observers (recording, metrics, progress) are objects with optional
+``on_reset(loop, observation)`` and ``on_step(loop, result)`` methods; with
+``physics_rows=True`` every ``StepResult`` carries the plant's per-physics-step
+signal rows (``concic.core.types.signal_names`` layout; a buffer the next step
+overwrites).
+
+``simulate(...)`` drives a ``ClosedLoop`` to its end and returns a
+``ClosedLoopTrace`` (rows at the control instants: the time, the true state
+and errors seen there and the controller's command for them, the last row's
+being the one that would follow); ``Hooks`` adapts the older callbacks.
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -62,50 +65,32 @@ STEER_COMMAND_NAMES = ("front_steer_rad", "rear_steer_rad", "speed_mps")
 WHEEL_COMMAND_NAMES = ("left_wheel_radps", "right_wheel_radps")
 DEFAULT_PREVIEW_M = (0.5, 1.0, 2.0)
 PATH_END_MARGIN_M = 1e-6
+STOP_DURATION, STOP_PATH_END, STOP_MAX_OFFSET = "duration", "path_end", "max_offset"
 
 
-@dataclass(frozen=True)
-class Hooks:
-    """Optional callbacks around each control step (see the module docstring)."""
+@dataclass(frozen=True, slots=True)
+class StepResult:
+    """What one control step produced.
 
-    observe: Callable[[Observation], Observation] | None = None
-    before_step: Callable[[int, float, Plant], None] | None = None
-    after_step: (
-        Callable[[int, Observation, Command, VehicleState, np.ndarray | None], None] | None
-    ) = None
-    physics_rows: bool = False
+    ``observation`` is what the controller sees at the new instant (measured);
+    ``errors`` the true path errors there. ``terminated``: the task ended
+    (left the path, reached an open path's end); ``truncated``: the scenario's
+    duration ran out. ``physics_rows`` (with ``physics_rows=True``) holds the
+    plant's signal rows of the step's physics steps.
+    """
 
-
-@dataclass(frozen=True)
-class ClosedLoopTrace:
-    """Control-rate record of one run; column names sit beside each array."""
-
-    time_s: np.ndarray  # (n,)
-    errors: np.ndarray  # (n, 4) in ERROR_NAMES order
-    commands: np.ndarray  # (n, m) in command_names order
-    states: np.ndarray  # (n, k) in state_names order (concic.core.types.signal_names)
-    command_names: tuple[str, ...]
-    state_names: tuple[str, ...]
-    stop_reason: str  # "duration" | "path_end" | "max_offset"
-    error_names: tuple[str, ...] = field(default=ERROR_NAMES)
+    step: int  # control steps done, this one included
+    command: Command
+    observation: Observation
+    errors: PathErrors
+    terminated: bool
+    truncated: bool
+    stop_reason: str | None
+    physics_rows: np.ndarray | None = None
 
     @property
-    def offset_m(self) -> np.ndarray:
-        return self.errors[:, 1]
-
-    @property
-    def heading_error_rad(self) -> np.ndarray:
-        return self.errors[:, 2]
-
-    @property
-    def s_m(self) -> np.ndarray:
-        return self.errors[:, 0]
-
-    def state(self, name: str) -> np.ndarray:
-        return self.states[:, self.state_names.index(name)]
-
-    def command(self, name: str) -> np.ndarray:
-        return self.commands[:, self.command_names.index(name)]
+    def done(self) -> bool:
+        return self.terminated or self.truncated
 
 
 def steps_per_control(control_dt_s: float, physics_dt_s: float) -> int:
@@ -164,6 +149,224 @@ def _check_finite(state: VehicleState) -> None:
         raise SimulationError(state.time_s, "non-finite vehicle state")
 
 
+class ClosedLoop:
+    """A plant driven along a path at the control rate; see the module docstring.
+
+    ``controller`` (``reset(vehicle, path)``, ``__call__(obs) -> Command``) acts
+    when ``step`` gets no command; ``speed_reference(t_s, s_m) -> v`` gives the
+    observation's speed reference (default: the constant ``speed_mps``);
+    ``measure(obs) -> obs`` is the sensor; ``disturbance(t_s) -> (force_n,
+    moment_nm)`` is applied before each control step.
+    """
+
+    def __init__(
+        self,
+        plant: Plant,
+        path: Path,
+        vehicle: Vehicle,
+        *,
+        duration_s: float,
+        control_dt_s: float,
+        speed_mps: float,
+        controller: Any = None,
+        initial_offset_m: float = 0.0,
+        initial_heading_error_rad: float = 0.0,
+        preview_distances_m: Sequence[float] = DEFAULT_PREVIEW_M,
+        stop_at_path_end: bool = True,
+        max_offset_m: float | None = None,
+        speed_reference: Callable[[float, float], float] | None = None,
+        measure: Callable[[Observation], Observation] | None = None,
+        disturbance: Callable[[float], tuple[float, float]] | None = None,
+        observers: Sequence[Any] = (),
+        physics_rows: bool = False,
+    ) -> None:
+        self.plant = plant
+        self.path = path
+        self.vehicle = vehicle
+        self.controller = controller
+        self.control_dt_s = float(control_dt_s)
+        self.steps_per_control = steps_per_control(control_dt_s, plant.physics_dt_s)
+        if not (math.isfinite(duration_s) and duration_s > 0.0):
+            raise InputError("closed loop", "duration_s", f"must be > 0, got {duration_s!r}")
+        self.duration_s = float(duration_s)
+        self.n_steps = math.floor(duration_s / control_dt_s + 1e-9)
+        self.speed_mps = float(speed_mps)
+        self.initial_offset_m = float(initial_offset_m)
+        self.initial_heading_error_rad = float(initial_heading_error_rad)
+        self.preview_distances_m = tuple(float(d) for d in preview_distances_m)
+        self.stop_at_path_end = stop_at_path_end
+        self.max_offset_m = max_offset_m
+        self._speed_reference = speed_reference
+        self._measure = measure
+        self._disturbance = disturbance
+        self._observers = list(observers)
+        self.signal_names = signal_names(tuple(plant.wheel_names))
+        self._rows = (
+            np.empty((self.steps_per_control, len(self.signal_names))) if physics_rows else None
+        )
+        self._path_length = math.inf if path.closed else path.length_m
+        self._end_s = path.length_m - PATH_END_MARGIN_M
+        self.step_count = 0
+        self.state: VehicleState | None = None
+        self.errors: PathErrors | None = None
+        self.observation: Observation | None = None
+        self.stop_reason: str | None = None
+        self._tracker: PathTracker | None = None
+
+    # --- the Environment shape ------------------------------------------------------
+    @property
+    def done(self) -> bool:
+        return self.stop_reason is not None
+
+    @property
+    def time_s(self) -> float:
+        return self.step_count * self.control_dt_s
+
+    def add_observer(self, observer: Any) -> None:
+        self._observers.append(observer)
+
+    def reset(self, seed: int | None = None) -> Observation:
+        """Start over at t = 0; ``seed`` reseeds a controller or sensor that takes one.
+
+        The scenario runner seeds its sensor when it builds it; ``seed`` is for
+        loops whose parts expose ``seed(int)`` (the environments use it).
+        """
+        if seed is not None:
+            for part in (self.controller, self._measure):
+                reseed = getattr(part, "seed", None)
+                if callable(reseed):
+                    reseed(seed)
+        if self.controller is not None:
+            self.controller.reset(self.vehicle, self.path)
+        pose = start_pose(self.path, self.initial_offset_m, self.initial_heading_error_rad)
+        state = self.plant.reset(pose, self.speed_mps)
+        self._tracker = PathTracker(self.path, s_start_m=0.0)
+        self.step_count = 0
+        self.stop_reason = None
+        self._observe(state)
+        for obs in self._observers:
+            hook = getattr(obs, "on_reset", None)
+            if hook is not None:
+                hook(self, self.observation)
+        return self.observation
+
+    def controller_command(self) -> Command:
+        """The loop's controller's command for the current observation."""
+        if self.controller is None:
+            raise InputError("closed loop", "controller", "no controller: pass step() a command")
+        command = self.controller(self.observation)
+        command_row(command)  # refuses anything that is not a Command, naming it
+        return command
+
+    def step(self, command: Command | None = None) -> StepResult:
+        """Hold ``command`` (None: the controller's) for one control step."""
+        if self._tracker is None:
+            raise RuntimeError("call reset() before step()")
+        if self.stop_reason is not None:
+            raise RuntimeError(f"the loop has ended ({self.stop_reason}); call reset()")
+        if command is None:
+            command = self.controller_command()
+        if self._disturbance is not None:
+            force, moment = self._disturbance(self.time_s)
+            self.plant.set_disturbance(lateral_force_n=force, yaw_moment_nm=moment)
+        state = self.plant.step(command, self.steps_per_control, self._rows)
+        self.step_count += 1
+        self._observe(state)
+        reason = self.stop_reason
+        result = StepResult(
+            step=self.step_count,
+            command=command,
+            observation=self.observation,
+            errors=self.errors,
+            terminated=reason is not None and reason != STOP_DURATION,
+            truncated=reason == STOP_DURATION,
+            stop_reason=reason,
+            physics_rows=self._rows,
+        )
+        for obs in self._observers:
+            hook = getattr(obs, "on_step", None)
+            if hook is not None:
+                hook(self, result)
+        return result
+
+    # --- internals ------------------------------------------------------------------
+    def _observe(self, state: VehicleState) -> None:
+        _check_finite(state)
+        err = self._tracker.errors(state.pose)
+        t = state.time_s
+        ref = self._speed_reference
+        v_ref = self.speed_mps if ref is None else ref(t, err.s_m)
+        obs = Observation(
+            time_s=t,
+            state=state,
+            errors=err,
+            preview=self.path.preview(err.s_m, self.preview_distances_m),
+            speed_ref_mps=v_ref,
+            path_length_m=self._path_length,
+        )
+        self.state, self.errors = state, err
+        self.observation = self._measure(obs) if self._measure is not None else obs
+        if self.max_offset_m is not None and abs(err.offset_m) > self.max_offset_m:
+            self.stop_reason = STOP_MAX_OFFSET
+        elif self.stop_at_path_end and not self.path.closed and err.s_m >= self._end_s:
+            self.stop_reason = STOP_PATH_END
+        elif self.step_count >= self.n_steps:
+            self.stop_reason = STOP_DURATION
+
+
+# --- a whole run as a trace -----------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Hooks:
+    """Callbacks around each control step, adapted onto ``ClosedLoop``.
+
+    ``observe(obs) -> obs`` is the loop's ``measure``; ``before_step(k, time_s,
+    plant)`` runs before control step k; ``after_step(k, seen, command, state,
+    physics_rows)`` after it (``seen``: the observation the command was made
+    from; physics rows with ``physics_rows=True``).
+    """
+
+    observe: Callable[[Observation], Observation] | None = None
+    before_step: Callable[[int, float, Plant], None] | None = None
+    after_step: (
+        Callable[[int, Observation, Command, VehicleState, np.ndarray | None], None] | None
+    ) = None
+    physics_rows: bool = False
+
+
+@dataclass(frozen=True)
+class ClosedLoopTrace:
+    """Control-rate record of one run; column names sit beside each array."""
+
+    time_s: np.ndarray  # (n,)
+    errors: np.ndarray  # (n, 4) in ERROR_NAMES order
+    commands: np.ndarray  # (n, m) in command_names order
+    states: np.ndarray  # (n, k) in state_names order (concic.core.types.signal_names)
+    command_names: tuple[str, ...]
+    state_names: tuple[str, ...]
+    stop_reason: str  # "duration" | "path_end" | "max_offset"
+    error_names: tuple[str, ...] = field(default=ERROR_NAMES)
+
+    @property
+    def offset_m(self) -> np.ndarray:
+        return self.errors[:, 1]
+
+    @property
+    def heading_error_rad(self) -> np.ndarray:
+        return self.errors[:, 2]
+
+    @property
+    def s_m(self) -> np.ndarray:
+        return self.errors[:, 0]
+
+    def state(self, name: str) -> np.ndarray:
+        return self.states[:, self.state_names.index(name)]
+
+    def command(self, name: str) -> np.ndarray:
+        return self.commands[:, self.command_names.index(name)]
+
+
 def simulate(
     plant: Plant,
     controller,
@@ -180,51 +383,50 @@ def simulate(
     max_offset_m: float | None = None,
     hooks: Hooks | None = None,
 ) -> ClosedLoopTrace:
-    """Run ``controller`` on ``plant`` along ``path``; see the module docstring."""
+    """Run ``controller`` on ``plant`` along ``path`` to the end; see the module docstring."""
     hooks = hooks or Hooks()
-    n_sub = steps_per_control(control_dt_s, plant.physics_dt_s)
-    if not (math.isfinite(duration_s) and duration_s > 0.0):
-        raise InputError("closed loop", "duration_s", f"must be > 0, got {duration_s!r}")
-    n_steps = math.floor(duration_s / control_dt_s + 1e-9)
-    names = signal_names(tuple(plant.wheel_names))
-    buffer = np.empty((n_sub, len(names))) if hooks.physics_rows else None
-
-    controller.reset(vehicle, path)
-    state = plant.reset(start_pose(path, initial_offset_m, initial_heading_error_rad), speed_mps)
-    tracker = PathTracker(path, s_start_m=0.0)
+    loop = ClosedLoop(
+        plant,
+        path,
+        vehicle,
+        controller=controller,
+        duration_s=duration_s,
+        control_dt_s=control_dt_s,
+        speed_mps=speed_mps,
+        initial_offset_m=initial_offset_m,
+        initial_heading_error_rad=initial_heading_error_rad,
+        preview_distances_m=preview_distances_m,
+        stop_at_path_end=stop_at_path_end,
+        max_offset_m=max_offset_m,
+        measure=hooks.observe,
+        physics_rows=hooks.physics_rows,
+    )
     times, errors, commands, states = [], [], [], []
     command_names: tuple[str, ...] = ()
-    stop_reason = "duration"
-    for k in range(n_steps + 1):
-        _check_finite(state)
-        err = tracker.errors(state.pose)
-        obs = observe(state, err, path, preview_distances_m, speed_mps)
-        seen = hooks.observe(obs) if hooks.observe else obs
-        command = controller(seen)
+    loop.reset()
+    while True:
+        seen = loop.observation
+        command = loop.controller_command()
         command_names, values = command_row(command)
-        times.append(state.time_s)
-        errors.append((err.s_m, err.offset_m, err.heading_error_rad, err.curvature_per_m))
+        e = loop.errors
+        times.append(loop.state.time_s)
+        errors.append((e.s_m, e.offset_m, e.heading_error_rad, e.curvature_per_m))
         commands.append(values)
-        states.append(state_to_row(state))
-        if max_offset_m is not None and abs(err.offset_m) > max_offset_m:
-            stop_reason = "max_offset"
+        states.append(state_to_row(loop.state))
+        if loop.done:
             break
-        if stop_at_path_end and not path.closed and err.s_m >= path.length_m - PATH_END_MARGIN_M:
-            stop_reason = "path_end"
-            break
-        if k == n_steps:
-            break
+        k = loop.step_count
         if hooks.before_step:
-            hooks.before_step(k, state.time_s, plant)
-        state = plant.step(command, n_sub, buffer)
+            hooks.before_step(k, loop.state.time_s, plant)
+        result = loop.step(command)
         if hooks.after_step:
-            hooks.after_step(k, seen, command, state, buffer)
+            hooks.after_step(k, seen, command, loop.state, result.physics_rows)
     return ClosedLoopTrace(
         time_s=np.asarray(times),
         errors=np.asarray(errors),
         commands=np.asarray(commands),
         states=np.asarray(states),
         command_names=command_names,
-        state_names=names,
-        stop_reason=stop_reason,
+        state_names=loop.signal_names,
+        stop_reason=loop.stop_reason,
     )

@@ -180,61 +180,34 @@ class _RunBuffers:
         )
 
 
-def simulate(
-    scenario: Scenario,
-    *,
-    recorder: Any = None,
-    progress: bool = False,
-    plant: Any = None,
-    on_control_step: Callable[[float], None] | None = None,
-    revision: str | bool | None = False,
-) -> RunResult:
-    """Run the scenario on ``concic.run.closed_loop.simulate`` with the scenario's hooks.
+class _RunObserver:
+    """Fills the run's buffers from the closed loop, flushes the recording, shows progress."""
 
-    Never raises for a diverged, interrupted or failed run: the result's
-    ``status`` and ``reason`` say what happened and when, and the arrays hold
-    every physics step finished before. ``recorder`` (a
-    ``concic.io.recording.RunRecorder``) receives the arrays in blocks while the
-    run goes. ``on_control_step(t)`` is a test hook.
-    """
-    from concic.run import closed_loop
+    def __init__(
+        self,
+        buf: _RunBuffers,
+        speed_ref: Any,
+        sensor: Any,
+        vehicle: Any,
+        flush: Callable[[], None],
+        bar: _Progress,
+        on_control_step: Callable[[float], None] | None,
+    ) -> None:
+        self.buf = buf
+        self.speed_ref = speed_ref
+        self.sensor = sensor
+        self.radius_m = vehicle.wheel_radius_m
+        self.flush = flush
+        self.bar = bar
+        self.on_control_step = on_control_step
+        self.last_flush_s = 0.0
+        self.loop: Any = None  # set once the loop is built: measure() reads its step count
 
-    sim = scenario.simulation
-    vehicle = scenario.vehicle
-    path = build_path(scenario.path, scenario.source)
-    offset_rad = scenario.disturbances.steer_offset_rad
-    controller = ScenarioController(_load_controller(scenario), offset_rad)
-    if plant is None:
-        plant = make_scenario_plant(scenario)
-    rng = np.random.default_rng(scenario.seed)
-    speed_ref = SpeedReference(scenario.speed, path, sim.control_dt_s)
-    sensor = ErrorSensor(scenario, rng)
-
-    n_sub = closed_loop.steps_per_control(sim.control_dt_s, plant.physics_dt_s)
-    n_ctrl = math.floor(sim.duration_s / sim.control_dt_s + 1e-9)
-    wheel_names = tuple(plant.wheel_names)
-    names = signal_names(wheel_names)
-    from concic.vehicles import Layout
-
-    diffdrive = vehicle.layout is Layout.DIFFDRIVE
-    buf = _RunBuffers(n_ctrl, n_sub, names, plant.physics_dt_s, diffdrive)
-    sent = [0, 0]  # rows and control instants already sent to the recorder
-    last_flush = [0.0]
-    bar = _Progress(sim.duration_s, progress)
-
-    def flush() -> None:
-        if recorder is None:
-            return
-        buf.fill_errors(path, buf.rows)
-        sl, cs = slice(sent[0], buf.rows), slice(sent[1], buf.ctrl)
-        recorder.send_series(buf.columns(sl, cs))
-        recorder.send_frames(buf.time[sl], buf.signals[sl], names)
-        sent[0], sent[1] = buf.rows, buf.ctrl
-
-    def observe(obs: Observation) -> Observation:
-        k = buf.ctrl
-        v_ref = speed_ref(obs.time_s, obs.errors.s_m)
-        measured = sensor(obs.errors)
+    def measure(self, obs: Observation) -> Observation:
+        """The sensor: noisy, biased, delayed errors and the speed reference, recorded."""
+        buf, k, n_sub = self.buf, self.loop.step_count, self.buf.n_sub
+        v_ref = self.speed_ref(obs.time_s, obs.errors.s_m)
+        measured = self.sensor(obs.errors)
         if k == 0:
             buf.signals[0] = state_to_row(obs.state)
             buf.s_hint[0] = obs.errors.s_m
@@ -250,63 +223,81 @@ def simulate(
             path_length_m=obs.path_length_m,
         )
 
-    def before_step(k: int, t_s: float, plant_: Any) -> None:
-        force, moment = disturbance_at(scenario, t_s)
-        plant_.set_disturbance(lateral_force_n=force, yaw_moment_nm=moment)
-
-    def after_step(k: int, seen: Observation, cmd: Any, state: Any, rows: np.ndarray) -> None:
+    def on_step(self, loop: Any, result: Any) -> None:
+        buf, n_sub = self.buf, self.buf.n_sub
+        k = result.step - 1
         r0, r1 = 1 + k * n_sub, 1 + (k + 1) * n_sub
-        buf.signals[r0:r1] = rows
+        buf.signals[r0:r1] = result.physics_rows
+        cmd = result.command
         if isinstance(cmd, SteerCommand):
             speed = math.nan if cmd.speed_mps is None else cmd.speed_mps
             buf.cmd[r0:r1] = (cmd.front_steer_rad, cmd.rear_steer_rad, speed)
         else:
             buf.c_wheels[k] = (cmd.left_wheel_radps, cmd.right_wheel_radps)
-            r = vehicle.wheel_radius_m
+            r = self.radius_m
             buf.cmd[r0:r1, 2] = 0.5 * r * (cmd.left_wheel_radps + cmd.right_wheel_radps)
         if k == 0:
             buf.cmd[0] = buf.cmd[1]
         buf.rows, buf.ctrl = r1, k + 1
         t_end = buf.time[r1 - 1]
-        if on_control_step is not None:
-            on_control_step(t_end)
-        if t_end - last_flush[0] >= FLUSH_EVERY_S:
-            flush()
-            last_flush[0] = t_end
-        bar.update(t_end)
+        if self.on_control_step is not None:
+            self.on_control_step(t_end)
+        if t_end - self.last_flush_s >= FLUSH_EVERY_S:
+            self.flush()
+            self.last_flush_s = t_end
+        self.bar.update(t_end)
 
-    hooks = closed_loop.Hooks(
-        observe=observe, before_step=before_step, after_step=after_step, physics_rows=True
-    )
-    init = scenario.initial
-    v0 = init.speed_mps if init.speed_mps is not None else speed_ref.target(0.0, 0.0)
-    speed_ref.start(v0)
+
+def simulate(
+    scenario: Scenario,
+    *,
+    recorder: Any = None,
+    progress: bool = False,
+    plant: Any = None,
+    controller: Any = None,
+    on_control_step: Callable[[float], None] | None = None,
+    revision: str | bool | None = False,
+) -> RunResult:
+    """Run the scenario on a ``concic.run.closed_loop.ClosedLoop`` to its end.
+
+    Never raises for a diverged, interrupted or failed run: the result's
+    ``status`` and ``reason`` say what happened and when, and the arrays hold
+    every physics step finished before. ``recorder`` (a
+    ``concic.io.recording.RunRecorder``) receives the arrays in blocks while the
+    run goes. ``controller`` (an object) replaces the scenario's controller.
+    ``on_control_step(t)`` is a test hook.
+    """
+    loop, run = build_loop(scenario, plant=plant, controller=controller, progress=progress)
+    buf, path = run.buf, loop.path
+    names = loop.signal_names
+    sent = [0, 0]  # rows and control instants already sent to the recorder
+
+    def flush() -> None:
+        if recorder is None:
+            return
+        buf.fill_errors(path, buf.rows)
+        sl, cs = slice(sent[0], buf.rows), slice(sent[1], buf.ctrl)
+        recorder.send_series(buf.columns(sl, cs))
+        recorder.send_frames(buf.time[sl], buf.signals[sl], names)
+        sent[0], sent[1] = buf.rows, buf.ctrl
+
+    run.flush = flush
+    run.on_control_step = on_control_step
+    sim = scenario.simulation
     status, reason = "completed", "ran the scenario's full duration"
     wall0 = time.perf_counter()
     try:
-        trace = closed_loop.simulate(
-            plant,
-            controller,
-            path,
-            vehicle,
-            duration_s=sim.duration_s,
-            control_dt_s=sim.control_dt_s,
-            speed_mps=v0,
-            initial_offset_m=init.offset_m,
-            initial_heading_error_rad=init.heading_error_rad,
-            preview_distances_m=controller.preview_distances_m,
-            stop_at_path_end=sim.stop_at_path_end,
-            max_offset_m=sim.max_offset_m,
-            hooks=hooks,
-        )
-        t_stop = float(trace.time_s[-1])
-        if trace.stop_reason == "max_offset":
+        loop.reset()
+        while not loop.done:
+            loop.step()
+        t_stop = loop.state.time_s
+        if loop.stop_reason == "max_offset":
             status = "left_path"
             reason = (
-                f"|offset| {abs(trace.offset_m[-1]):.3g} m exceeded max_offset_m "
+                f"|offset| {abs(loop.errors.offset_m):.3g} m exceeded max_offset_m "
                 f"{sim.max_offset_m:g} m at t = {t_stop:.3f} s"
             )
-        elif trace.stop_reason == "path_end":
+        elif loop.stop_reason == "path_end":
             reason = f"reached the end of the path at t = {t_stop:.3f} s"
     except SimulationError as err:
         status, reason = "diverged", f"at t = {err.time_s:.4f} s: {err.reason}"
@@ -319,9 +310,89 @@ def simulate(
         status = "diverged"
         reason = f"at t = {buf.time[buf.rows - 1]:.4f} s: {type(err).__name__}: {err}"
     finally:
-        bar.close()
+        run.bar.close()
     wall = time.perf_counter() - wall0
+    return _result(scenario, loop, buf, status, reason, wall, flush, revision)
 
+
+def build_loop(
+    scenario: Scenario,
+    *,
+    plant: Any = None,
+    controller: Any = None,
+    progress: bool = False,
+    observers: Sequence[Any] = (),
+) -> tuple[Any, _RunObserver]:
+    """The scenario's ``ClosedLoop`` (not yet reset) and the observer filling its run arrays.
+
+    Everything the scenario adds sits around the loop: the speed reference,
+    the sensor, the disturbances, the steering misalignment; the random
+    numbers come from ``numpy.random.default_rng(scenario.seed)``.
+    """
+    from concic.run.closed_loop import ClosedLoop, steps_per_control
+    from concic.vehicles import Layout
+
+    sim = scenario.simulation
+    vehicle = scenario.vehicle
+    path = build_path(scenario.path, scenario.source)
+    offset_rad = scenario.disturbances.steer_offset_rad
+    inner = _load_controller(scenario) if controller is None else controller
+    scenario_controller = ScenarioController(inner, offset_rad)
+    if plant is None:
+        plant = make_scenario_plant(scenario)
+    rng = np.random.default_rng(scenario.seed)
+    speed_ref = SpeedReference(scenario.speed, path, sim.control_dt_s)
+    sensor = ErrorSensor(scenario, rng)
+    n_sub = steps_per_control(sim.control_dt_s, plant.physics_dt_s)
+    n_ctrl = math.floor(sim.duration_s / sim.control_dt_s + 1e-9)
+    names = signal_names(tuple(plant.wheel_names))
+    diffdrive = vehicle.layout is Layout.DIFFDRIVE
+    buf = _RunBuffers(n_ctrl, n_sub, names, plant.physics_dt_s, diffdrive)
+    run = _RunObserver(
+        buf, speed_ref, sensor, vehicle, _no_flush, _Progress(sim.duration_s, progress), None
+    )
+    init = scenario.initial
+    v0 = init.speed_mps if init.speed_mps is not None else speed_ref.target(0.0, 0.0)
+    speed_ref.start(v0)
+    loop = ClosedLoop(
+        plant,
+        path,
+        vehicle,
+        controller=scenario_controller,
+        duration_s=sim.duration_s,
+        control_dt_s=sim.control_dt_s,
+        speed_mps=v0,
+        initial_offset_m=init.offset_m,
+        initial_heading_error_rad=init.heading_error_rad,
+        preview_distances_m=scenario_controller.preview_distances_m,
+        stop_at_path_end=sim.stop_at_path_end,
+        max_offset_m=sim.max_offset_m,
+        measure=run.measure,
+        disturbance=lambda t_s: disturbance_at(scenario, t_s),
+        observers=(run, *observers),
+        physics_rows=True,
+    )
+    run.loop = loop
+    return loop, run
+
+
+def _no_flush() -> None:
+    pass
+
+
+def _result(
+    scenario: Scenario,
+    loop: Any,
+    buf: _RunBuffers,
+    status: str,
+    reason: str,
+    wall: float,
+    flush: Callable[[], None],
+    revision: str | bool | None,
+) -> RunResult:
+    """The run's arrays and summary from the buffers (only finished, finite rows)."""
+    path = loop.path
+    names = loop.signal_names
     # keep only finished, finite rows (a failing block may hold NaN)
     c = buf.col
     finite = np.all(np.isfinite(buf.signals[: buf.rows, : c["lateral_accel_mps2"] + 1]), axis=1)
@@ -339,7 +410,7 @@ def simulate(
         time_s=buf.time[:n].copy(),
         signals=buf.signals[:n].copy(),
         signal_names=names,
-        wheel_names=wheel_names,
+        wheel_names=tuple(loop.plant.wheel_names),
         s_m=buf.errors[:n, 0].copy(),
         offset_m=buf.errors[:n, 1].copy(),
         heading_error_rad=buf.errors[:n, 2].copy(),
@@ -357,7 +428,7 @@ def simulate(
         path_closed=path.closed,
         travelled_m=travelled,
         wall_time_s=wall,
-        steps_per_control=n_sub,
+        steps_per_control=loop.steps_per_control,
     )
     result.summary = summarize(result, revision)
     return result
@@ -389,9 +460,13 @@ def run_scenario(
     figures: bool = True,
     progress: bool = False,
     plant: Any = None,
+    controller: Any = None,
     on_control_step: Callable[[float], None] | None = None,
 ) -> RunResult:
     """Run a scenario (object or file). With ``out_dir``, write ``out_dir/<name>/<timestamp>/``.
+
+    ``controller`` (an object with ``reset(vehicle, path)`` and ``__call__(obs)``)
+    replaces the scenario's named controller.
 
     The folder holds ``run.rrd`` (when ``record``), ``summary.json``, the
     figures and ``scenario.toml`` (the resolved scenario). Without ``out_dir``
@@ -405,7 +480,13 @@ def run_scenario(
     if plant is None:
         plant = make_scenario_plant(scenario)
     if out_dir is None:
-        return simulate(scenario, progress=progress, plant=plant, on_control_step=on_control_step)
+        return simulate(
+            scenario,
+            progress=progress,
+            plant=plant,
+            controller=controller,
+            on_control_step=on_control_step,
+        )
 
     root = Path(out_dir)
     created = [d for d in (root / scenario.name, root) if not d.exists()]
@@ -431,6 +512,7 @@ def run_scenario(
                 recorder=recorder,
                 progress=progress,
                 plant=plant,
+                controller=controller,
                 on_control_step=on_control_step,
                 revision=revision,
             )
