@@ -34,6 +34,7 @@ front-steered CG needs the trim kappa filtered over the last b metres
 
 from __future__ import annotations
 
+import bisect
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -77,22 +78,25 @@ class SpeedSchedule:
     def __init__(self, speeds_mps: np.ndarray, design: Callable[[float], GainPoint]) -> None:
         self.speeds_mps = np.asarray(speeds_mps, dtype=float)
         self.points = [design(float(v)) for v in self.speeds_mps]
+        # every point's gain, x_ff and u_ff in one row: one interpolation per call
+        self._stack = np.array(
+            [np.concatenate([p.gain.ravel(), p.x_ff, p.u_ff]) for p in self.points]
+        )
+        g = self.points[0].gain
+        self._cuts = (g.size, g.size + self.points[0].x_ff.size, g.shape)
+        self._grid = self.speeds_mps.tolist()
 
     def at(self, speed_mps: float) -> GainPoint:
-        v = float(np.clip(speed_mps, self.speeds_mps[0], self.speeds_mps[-1]))
-        i = int(np.searchsorted(self.speeds_mps, v, side="right")) - 1
-        i = min(max(i, 0), len(self.points) - 2) if len(self.points) > 1 else 0
-        lo = self.points[i]
-        if len(self.points) == 1:
-            return lo
-        hi = self.points[i + 1]
-        w = (v - lo.speed_mps) / (hi.speed_mps - lo.speed_mps)
-        return GainPoint(
-            v,
-            (1 - w) * lo.gain + w * hi.gain,
-            (1 - w) * lo.x_ff + w * hi.x_ff,
-            (1 - w) * lo.u_ff + w * hi.u_ff,
-        )
+        grid = self._grid
+        v = min(max(float(speed_mps), grid[0]), grid[-1])
+        if len(grid) == 1:
+            return self.points[0]
+        i = bisect.bisect_right(grid, v) - 1
+        i = min(max(i, 0), len(grid) - 2)
+        w = (v - grid[i]) / (grid[i + 1] - grid[i])
+        row = (1 - w) * self._stack[i] + w * self._stack[i + 1]
+        n_gain, n_state, shape = self._cuts
+        return GainPoint(v, row[:n_gain].reshape(shape), row[n_gain:n_state], row[n_state:])
 
 
 def schedule_speeds(vehicle: Vehicle, min_speed_mps: float, points: int) -> np.ndarray:
@@ -152,8 +156,12 @@ def trim_curvatures(path: Path, s_m: float, lag_m: float, lead_m: float = 0.0):
     """
     if lag_m <= 1e-6:
         return path.curvature(s_m), path.curvature(s_m + lead_m)
-    nodes = zip(_LAGUERRE_X, _LAGUERRE_W, strict=True)
-    trim = float(sum(w * path.curvature(s_m - lag_m * x) for x, w in nodes))
+    weighted = getattr(path, "weighted_curvature", None)
+    if weighted is not None:  # compiled: the same sum, in the same order
+        trim = float(weighted(s_m, lag_m, _LAGUERRE_X, _LAGUERRE_W))
+    else:
+        nodes = zip(_LAGUERRE_X, _LAGUERRE_W, strict=True)
+        trim = float(sum(w * path.curvature(s_m - lag_m * x) for x, w in nodes))
     return trim, trim + (lead_m / lag_m) * (path.curvature(s_m) - trim)
 
 

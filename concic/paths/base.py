@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from concic.core.types import PathErrors, Pose2D, PreviewPoint
+from concic.paths import kernels
 
 DEFAULT_WINDOW_M = 1.5
 """Half-width of the warm-started projection search (m): far more than a
@@ -66,6 +67,10 @@ class Path:
         for a in (self.s_m, *arrays):
             a.setflags(write=False)
         object.__setattr__(self, "_max_spacing", float(np.max(np.diff(self.s_m))))
+        # one contiguous node table for the compiled kernels (concic.paths.kernels)
+        table = np.ascontiguousarray(np.vstack((self.s_m, *arrays)), dtype=float)
+        table.setflags(write=False)
+        object.__setattr__(self, "_table", table)
 
     # --- evaluation ------------------------------------------------------------
     @property
@@ -85,35 +90,23 @@ class Path:
         return i, (s - float(self.s_m[i])) / h, h
 
     def _state(self, s: float) -> tuple[float, float, float, float]:
-        """x, y, unwrapped heading and curvature at arc length s."""
-        s = self._normalise(s)
-        if not self.closed and (s < 0.0 or s > self.length_m):
-            end = 0 if s < 0.0 else -1
-            ds = s - float(self.s_m[end])
-            th = float(self.heading_rad[end])
-            x = float(self.x_m[end]) + ds * math.cos(th)
-            y = float(self.y_m[end]) + ds * math.sin(th)
-            return x, y, th, 0.0
-        i, u, h = self._segment(s)
-        th0, th1 = float(self.heading_rad[i]), float(self.heading_rad[i + 1])
-        k0, k1 = float(self.curvature_per_m[i]), float(self.curvature_per_m[i + 1])
-        # Cubic Hermite basis
-        u2, u3 = u * u, u * u * u
-        h00, h10, h01, h11 = 2 * u3 - 3 * u2 + 1, u3 - 2 * u2 + u, -2 * u3 + 3 * u2, u3 - u2
-        x = (
-            h00 * self.x_m[i]
-            + h10 * h * math.cos(th0)
-            + h01 * self.x_m[i + 1]
-            + h11 * h * math.cos(th1)
+        """x, y, unwrapped heading and curvature at arc length s (``kernels.state_at``)."""
+        return kernels.state_at(self._table, self.closed, float(s))
+
+    def states(self, s: np.ndarray) -> np.ndarray:
+        """(len(s), 4): x, y, unwrapped heading and curvature at each arc length."""
+        s = np.ascontiguousarray(s, dtype=float)
+        out = np.empty((s.shape[0], 4))
+        kernels.states_at(self._table, self.closed, s, out)
+        return out
+
+    def weighted_curvature(
+        self, s_m: float, step_m: float, nodes: np.ndarray, weights: np.ndarray
+    ) -> float:
+        """sum_j weights_j kappa(s_m - step_m nodes_j), summed in order."""
+        return kernels.weighted_curvature(
+            self._table, self.closed, float(s_m), float(step_m), nodes, weights
         )
-        y = (
-            h00 * self.y_m[i]
-            + h10 * h * math.sin(th0)
-            + h01 * self.y_m[i + 1]
-            + h11 * h * math.sin(th1)
-        )
-        th = h00 * th0 + h10 * h * k0 + h01 * th1 + h11 * h * k1
-        return float(x), float(y), th, (1.0 - u) * k0 + u * k1
 
     def pose(self, s: float) -> Pose2D:
         """Position and heading (wrapped) of the path at arc length s."""
@@ -138,38 +131,18 @@ class Path:
         (wrapping on closed paths), which keeps the answer on the hint's branch.
         Open paths clamp the result to [0, length].
         """
-        if s_hint is None:
-            idx = np.arange(len(self.s_m))
-        else:
-            hint = self._normalise(float(s_hint))
-            ahead = self.s_m - hint
-            if self.closed:
-                ahead = (
-                    np.remainder(ahead + 0.5 * self.length_m, self.length_m) - 0.5 * self.length_m
-                )
-            idx = np.flatnonzero(np.abs(ahead) <= max(window_m, 2.0 * self._max_spacing))
-        d2 = (self.x_m[idx] - x_m) ** 2 + (self.y_m[idx] - y_m) ** 2
-        s = float(self.s_m[idx[int(np.argmin(d2))]])
-        if s_hint is not None and self.closed:
-            # keep s continuous with the hint so Newton steps stay on this branch
-            s = hint + math.remainder(s - hint, self.length_m)
-        # Newton on the foot-point condition (p - r(s)) . t(s) = 0; its derivative is
-        # -(1 - kappa e_d), which stays near -1 for points closer than the curvature radius.
-        for _ in range(4):
-            px, py, th, kappa = self._state(s)
-            c, sn = math.cos(th), math.sin(th)
-            dx, dy = x_m - px, y_m - py
-            along = dx * c + dy * sn
-            offset = -dx * sn + dy * c
-            denom = 1.0 - kappa * offset
-            step = along / denom if denom > 0.2 else along
-            step = max(-0.5, min(0.5, step))
-            s += step
-            if not self.closed:
-                s = min(max(s, 0.0), self.length_m)
-            if abs(step) < 1e-10:
-                break
-        return self._normalise(s)
+        has_hint = s_hint is not None
+        hint = float(s_hint) if has_hint else 0.0
+        return kernels.project(
+            self._table,
+            self.closed,
+            self._max_spacing,
+            float(x_m),
+            float(y_m),
+            has_hint,
+            hint,
+            float(window_m),
+        )
 
     def errors(
         self, pose: Pose2D, s_hint: float | None = None, window_m: float = DEFAULT_WINDOW_M
@@ -179,9 +152,17 @@ class Path:
         Beyond an open path's end the nearest point is the end itself and the
         offset is measured from the end tangent line.
         """
-        s = self.project(pose.x_m, pose.y_m, s_hint, window_m)
-        px, py, th, kappa = self._state(s)
-        offset = -(pose.x_m - px) * math.sin(th) + (pose.y_m - py) * math.cos(th)
+        has_hint = s_hint is not None
+        s, offset, th, kappa = kernels.errors_at(
+            self._table,
+            self.closed,
+            self._max_spacing,
+            float(pose.x_m),
+            float(pose.y_m),
+            has_hint,
+            float(s_hint) if has_hint else 0.0,
+            float(window_m),
+        )
         return PathErrors(
             s_m=s,
             offset_m=offset,
@@ -192,11 +173,12 @@ class Path:
 
     def preview(self, s: float, distances_m: Sequence[float]) -> tuple[PreviewPoint, ...]:
         """The path at s + d for each preview distance d (wrapping on closed paths)."""
-        out = []
-        for d in distances_m:
-            x, y, th, kappa = self._state(s + float(d))
-            out.append(PreviewPoint(float(d), x, y, wrap_angle(th), kappa))
-        return tuple(out)
+        d = np.array(distances_m, dtype=float)
+        rows = self.states(float(s) + d).tolist()
+        return tuple(
+            PreviewPoint(dj, x, y, wrap_angle(th), kappa)
+            for dj, (x, y, th, kappa) in zip(d.tolist(), rows, strict=True)
+        )
 
     def offset_pose(
         self, s: float, offset_m: float = 0.0, heading_error_rad: float = 0.0

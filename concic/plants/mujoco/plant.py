@@ -406,6 +406,8 @@ class MujocoPlant:
         self._warn = _warning_counters(self.data)
         self._wout = np.zeros((len(self._wheel_names), ty.N_OCOLS))
         self._empty_out = np.zeros((1, len(self._signal_names)))
+        self._row = np.empty(N_BODY_SIGNALS)
+        self._spin_dofs = self._itab[:, ty.I_SPIN_DOF].copy()
         self._steps = 0
         self.reset(Pose2D(), 0.0)
 
@@ -652,19 +654,22 @@ class MujocoPlant:
         # neither given: keep the previous speed reference or torques
 
     def _state(self) -> VehicleState:
-        row = np.empty(N_BODY_SIGNALS)
+        row = self._row
         d = self.data
         _body_signals(self._btab, d.qpos, d.qvel, d.sensordata, row)
-        spin = tuple(float(d.qvel[i]) for i in self._itab[:, ty.I_SPIN_DOF])
+        b = row.tolist()
         w = self._wout
+        # positional, in VehicleState's field order (BODY_SIGNALS minus the last, then
+        # the wheels, then lateral_accel_mps2): built once per control step
         return VehicleState(
-            time_s=self.time_s,
-            wheel_names=self._wheel_names,
-            wheel_speed_radps=spin,
-            wheel_load_n=tuple(float(x) for x in w[:, ty.O_LOAD]),
-            slip_angle_rad=tuple(float(x) for x in w[:, ty.O_SLIP]),
-            lateral_force_n=tuple(float(x) for x in w[:, ty.O_FY]),
-            **{k: float(x) for k, x in zip(BODY_SIGNALS, row, strict=True)},
+            self.time_s,
+            *b[:10],
+            self._wheel_names,
+            tuple(d.qvel[self._spin_dofs].tolist()),
+            tuple(w[:, ty.O_LOAD].tolist()),
+            tuple(w[:, ty.O_SLIP].tolist()),
+            tuple(w[:, ty.O_FY].tolist()),
+            b[10],
         )
 
 
