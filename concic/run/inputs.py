@@ -109,8 +109,15 @@ class ErrorSensor:
         self.rng = rng
         steps = round(d.measurement_delay_s / scenario.simulation.control_dt_s)
         self._queue: deque[PathErrors] = deque(maxlen=steps + 1)
+        # a perfect sensor passes the true errors on (the generator serves only this sensor,
+        # so skipping its draws changes no other number)
+        self.perfect = steps == 0 and not any(
+            (d.offset_bias_m, d.offset_noise_std_m, d.heading_bias_rad, d.heading_noise_std_rad)
+        )
 
     def __call__(self, true: PathErrors) -> PathErrors:
+        if self.perfect:
+            return true
         d = self.d
         # draw both every step so the noise sequence does not depend on which std is zero
         n_off, n_head = self.rng.standard_normal(2)

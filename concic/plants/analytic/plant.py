@@ -58,9 +58,11 @@ from concic.core.types import (
     VehicleState,
     WheelSpeedCommand,
 )
+from concic.core.units import GRAVITY_MPS2
 from concic.dynamics import kinematic as kin
 from concic.dynamics import linear as lin
 from concic.dynamics import nonlinear as nl
+from concic.plants.analytic import rk4
 from concic.vehicles import Axle, Layout, Vehicle
 
 AXLE_WHEELS = ("front", "rear")
@@ -327,7 +329,15 @@ def _initial_body(pose: Pose2D, speed_mps: float, n_states: int) -> np.ndarray:
 
 
 class BicyclePlant(AnalyticPlant):
-    """Nonlinear bicycle plant: ``bicycle3`` (roll=True) or ``bicycle2`` (roll=False)."""
+    """Nonlinear bicycle plant: ``bicycle3`` (roll=True) or ``bicycle2`` (roll=False).
+
+    ``integrator="rk4"`` (default): compiled fixed-step RK4 at the physics step
+    over a whole control interval (``concic.plants.analytic.rk4``), substepped
+    where the model is stiff at the current speed and handed to ``solve_ivp``
+    with LSODA where it would need more than ``rk4.MAX_SUBSTEPS`` substeps.
+    ``integrator="solve_ivp"``, or a saturating tyre (``tyre.saturate_lateral``,
+    not compiled), integrates with ``solve_ivp`` (``method``, ``rtol``, ``atol``).
+    """
 
     def __init__(
         self,
@@ -336,14 +346,136 @@ class BicyclePlant(AnalyticPlant):
         *,
         roll: bool = True,
         tyre: nl.TyreOptions | None = None,
+        integrator: str = "rk4",
         **options: Any,
     ) -> None:
         _require_steered(vehicle, "nonlinear3" if roll else "nonlinear2")
+        if integrator not in ("rk4", "solve_ivp"):
+            raise InputError(
+                "plant", "integrator", f"must be 'rk4' or 'solve_ivp', got {integrator!r}"
+            )
         self._roll = roll
         super().__init__(vehicle, physics_dt_s, **options)
         self.params = nl.BicycleParams(vehicle, self.steer_lag_s, tyre or nl.TyreOptions())
         self._f: Callable = nl.bicycle3 if roll else nl.bicycle2
         self._eval = nl._bicycle_eval
+        self.compiled = integrator == "rk4" and not self.params.tyre.saturate_lateral
+        self.substeps = 1  # RK4 substeps per physics step (rk4.substeps_for)
+        self.stiff_fallback = False  # True while the model is too stiff for RK4 (LSODA)
+        self._checked_speed = math.nan
+        if self.compiled:
+            self._p = self._rk4_params()
+            self._c = np.zeros(rk4.N_C)
+            self._signal_row = np.empty(rk4.N_SIGNALS)
+            self._no_out = np.empty((1, rk4.N_SIGNALS))
+            self._ivp_solver = dict(self._solver)
+
+    def _rk4_params(self) -> np.ndarray:
+        v, t = self.vehicle, self.params.tyre
+        p = np.zeros(rk4.N_P)
+        p[rk4.P_M], p[rk4.P_A], p[rk4.P_B] = v.mass_kg, v.cg_to_front_m, v.cg_to_rear_m
+        p[rk4.P_CF] = v.cornering_stiffness_front_n_per_rad
+        p[rk4.P_CR] = v.cornering_stiffness_rear_n_per_rad
+        p[rk4.P_FR], p[rk4.P_H] = v.rolling_resistance, v.cg_height_m
+        p[rk4.P_MSH] = v.sprung_mass_kg * v.roll_arm_m
+        p[rk4.P_IX], p[rk4.P_DPHI] = v.roll_inertia_kgm2, v.roll_damping_nms_per_rad
+        p[rk4.P_KPHI], p[rk4.P_IZ] = v.roll_stiffness_nm_per_rad, v.yaw_inertia_kgm2
+        p[rk4.P_TAU] = self.steer_lag_s
+        p[rk4.P_FLOOR], p[rk4.P_VROLL] = t.slip_speed_floor_mps, t.rolling_speed_scale_mps
+        p[rk4.P_RADIUS] = v.wheel_radius_m
+        p[rk4.P_ROLL] = 1.0 if self._roll else 0.0
+        loop = self._loop
+        p[rk4.P_KP], p[rk4.P_KI] = loop.k_p, loop.k_i
+        p[rk4.P_FF], p[rk4.P_FLIM] = loop.feed_forward_n, loop.limit_n
+        p[rk4.P_NDRIVEN] = max(len(self._driven), 1)
+        p[rk4.P_NFRONT] = sum(1 for w in self._driven if w.x_m > 0)
+        p[rk4.P_NREAR] = sum(1 for w in self._driven if w.x_m <= 0)
+        p[rk4.P_G] = GRAVITY_MPS2
+        return p
+
+    def _fill_command(self) -> None:
+        c = self._c
+        c[rk4.C_DF], c[rk4.C_DR] = self._steer_cmd
+        c[rk4.C_FDIST], c[rk4.C_NDIST] = self._disturbance
+        if self._wheel_force is not None:
+            c[rk4.C_MODE] = rk4.MODE_FORCE
+            c[rk4.C_FF_FRONT], c[rk4.C_FF_REAR] = self._axle_forces(self._wheel_force)
+        else:
+            c[rk4.C_MODE] = rk4.MODE_SPEED
+            c[rk4.C_VREF] = self._speed_ref
+
+    def stiffness_per_s(self) -> float:
+        """Spectral radius of the model's Jacobian at the current state and command (1/s)."""
+        return rk4.spectral_radius(self._z, self._p, self._c)
+
+    def _check_stiffness(self) -> None:
+        """Substeps for the current speed; LSODA where RK4 would need too many."""
+        speed = abs(float(self._z[nl.I_VU]))
+        if abs(speed - self._checked_speed) <= 0.2 * self._checked_speed:
+            return
+        self._checked_speed = speed
+        rho = self.stiffness_per_s()
+        n_sub = rk4.substeps_for(rho, self._dt) if math.isfinite(rho) else rk4.MAX_SUBSTEPS + 1
+        self.stiff_fallback = n_sub > rk4.MAX_SUBSTEPS
+        self.substeps = min(n_sub, rk4.MAX_SUBSTEPS)
+
+    def reset(self, pose: Pose2D, speed_mps: float) -> VehicleState:
+        state = super().reset(pose, speed_mps)
+        if self.compiled:
+            self._checked_speed = math.nan
+            self._fill_command()
+            self._check_stiffness()
+        return state
+
+    def step(
+        self, command: Command, n_steps: int = 1, out: np.ndarray | None = None
+    ) -> VehicleState:
+        if not self.compiled:
+            return super().step(command, n_steps, out)
+        if self._z is None:
+            raise RuntimeError("call reset() before step()")
+        self._set_command(command)
+        self._fill_command()
+        self._check_stiffness()
+        if self.stiff_fallback:
+            self._solver = {**self._ivp_solver, "method": "LSODA"}
+            return super().step(command, n_steps, out)
+        t0 = self.time_s
+        done, status = rk4.run_interval(
+            self._z,
+            self._p,
+            self._c,
+            self._dt,
+            int(n_steps),
+            self.substeps,
+            self._speed_limit,
+            self._no_out if out is None else out,
+            out is not None,
+        )
+        self._steps += done
+        if status != rk4.STATUS_OK:
+            t_bad = t0 + (done + 1) * self._dt
+            reason = {
+                rk4.STATUS_NONFINITE: "non-finite state",
+                rk4.STATUS_SPEED: f"body speed beyond {self._speed_limit:g} m/s",
+                rk4.STATUS_ROLL: "roll angle beyond 90 degrees: the body rolled over",
+            }[status]
+            raise SimulationError(t_bad, reason)
+        return self._compiled_state()
+
+    def _compiled_state(self) -> VehicleState:
+        rk4.signal_row(self._z, self._p, self._c, self._signal_row)
+        r = self._signal_row.tolist()
+        return VehicleState(
+            self.time_s,
+            *r[:10],
+            self.wheel_names_,
+            tuple(r[11:13]),
+            tuple(r[13:15]),
+            tuple(r[15:17]),
+            tuple(r[17:19]),
+            r[10],
+        )
 
     def _has_roll(self) -> bool:
         return self._roll
