@@ -363,3 +363,55 @@ def test_tipped_over_vehicle_raises_simulation_error(plants):
     with pytest.raises(SimulationError, match="tipped over") as err:
         p.step(SteerCommand(speed_mps=0.0), 10)
     assert err.value.time_s == pytest.approx(0.001)
+
+
+def test_the_python_fallback_loop_gives_the_compiled_loops_numbers():
+    """Forced off the ctypes loop, the plant steps in Python with the same kernels: same rows."""
+    from concic.plants.mujoco.plant import COMPILED_LOOP_AVAILABLE, MujocoPlant
+
+    assert COMPILED_LOOP_AVAILABLE  # this machine loads libmujoco: the comparison means something
+    vehicle = PRESETS["concic3"]
+    rows = []
+    for compiled in (True, False):
+        plant = MujocoPlant(vehicle, 0.001, compiled_loop=compiled)
+        plant.reset(Pose2D(0.0, 0.0, 0.2), 1.0)
+        plant.set_disturbance(lateral_force_n=5.0)
+        out = np.empty((200, len(plant.signal_names)))
+        for k in range(4):
+            cmd = SteerCommand(0.1 * (k + 1), -0.05, speed_mps=1.2)
+            plant.step(cmd, 50, out[50 * k : 50 * (k + 1)])
+        rows.append(out)
+    assert np.all(np.isfinite(rows[0])) and np.ptp(rows[0][:, 5]) > 0.01  # it turned
+    np.testing.assert_array_equal(rows[0], rows[1])
+
+
+def test_libmujoco_is_looked_for_under_each_platforms_name(tmp_path):
+    from concic.plants.mujoco.plant import libmujoco_candidates
+
+    for name in ("libmujoco.so.4.1.0", "libmujoco.4.1.0.dylib", "mujoco.dll", "other.so"):
+        (tmp_path / name).write_text("")
+    names = {
+        platform: [p.name for p in libmujoco_candidates(tmp_path, "4.1.0", platform)]
+        for platform in ("linux", "darwin", "win32")
+    }
+    assert names == {
+        "linux": ["libmujoco.so.4.1.0"],
+        "darwin": ["libmujoco.4.1.0.dylib"],
+        "win32": ["mujoco.dll"],
+    }
+
+
+def test_warning_counters_are_the_bindings_live_view():
+    """A MuJoCo warning raised during a step stops the run naming it (read via data.warning)."""
+    from concic.plants.mujoco.plant import MujocoPlant
+
+    plant = MujocoPlant(PRESETS["concic3"], 0.001)
+    plant.reset(Pose2D(), 1.0)
+    plant.step(SteerCommand(0.0, 0.0, speed_mps=1.0), 5)
+    # a bad velocity: MuJoCo warns (mjWARN_BADQVEL) and resets the data to a finite state, so
+    # only the warning counter can tell the run what happened
+    plant.data.qvel[0] = np.nan
+    with pytest.raises(SimulationError, match="MuJoCo warning mjWARN_BADQVEL") as info:
+        plant.step(SteerCommand(0.0, 0.0, speed_mps=1.0), 5)
+    assert info.value.time_s == pytest.approx(0.006)
+    assert np.all(np.isfinite(plant.data.qvel))

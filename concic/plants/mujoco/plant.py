@@ -6,7 +6,12 @@ use): per physics step, ``mj_step1`` (positions, velocities), the speed loop
 and the tyre kernel (``concic.plants.mujoco.tyres``) writing ``xfrc_applied``, then
 ``mj_step2`` (actuation, constraints, integration), then the checks and the
 signal row. No process-global ``mjcb_*`` callback is installed, so other
-MuJoCo users in the process (viewer, batch, rollout) are unaffected.
+MuJoCo users in the process (viewer, batch, rollout) are unaffected. The
+library is found next to the bindings under each platform's file name
+(``libmujoco_candidates``); where it cannot be loaded, the same kernels run
+between ``mujoco.mj_step1`` and ``mujoco.mj_step2`` in a Python loop, giving
+the same numbers. MuJoCo warnings are read from ``data.warning.number``, the
+bindings' live view of the counters.
 
 Commands, as in ``concic.plants.analytic.plant``:
 
@@ -37,6 +42,7 @@ from __future__ import annotations
 import ctypes
 import math
 import os
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -65,23 +71,49 @@ if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
 from dm_control.mujoco import Physics, wrapper
 
 
-def _libmujoco() -> ctypes.CDLL:
-    """The libmujoco the bindings loaded (same file, so dlopen returns the same instance)."""
+def libmujoco_candidates(folder: Path, version: str, platform: str) -> list[Path]:
+    """The shared MuJoCo library files next to the bindings, most specific first.
+
+    Linux wheels ship ``libmujoco.so.<version>``, macOS ones ``libmujoco.<version>.dylib``
+    (or an unversioned ``libmujoco.dylib``), Windows ones ``mujoco.dll``.
+    """
+    if platform.startswith("win"):
+        patterns = ["mujoco.dll", "mujoco*.dll"]
+    elif platform == "darwin":
+        patterns = [f"libmujoco.{version}.dylib", "libmujoco.dylib", "libmujoco*.dylib"]
+    else:
+        patterns = [f"libmujoco.so.{version}", "libmujoco.so", "libmujoco.so*"]
+    found: list[Path] = []
+    for pattern in patterns:
+        for candidate in sorted(folder.glob(pattern)):
+            if candidate not in found:
+                found.append(candidate)
+    return found
+
+
+def _libmujoco() -> ctypes.CDLL | None:
+    """The libmujoco the bindings loaded (same file, so dlopen returns the same instance).
+
+    None when it cannot be found or loaded: the plant then steps in Python.
+    """
     here = Path(mujoco.__file__).parent
-    exact = here / f"libmujoco.so.{mujoco.__version__}"
-    candidates = [exact] if exact.exists() else sorted(here.glob("libmujoco.so*"))
-    if not candidates:
-        raise ImportError(f"no libmujoco shared library next to {mujoco.__file__}")
-    return ctypes.CDLL(str(candidates[0]))
+    for candidate in libmujoco_candidates(here, mujoco.__version__, sys.platform):
+        try:
+            return ctypes.CDLL(str(candidate))
+        except OSError:
+            continue
+    return None
 
 
 _LIB = _libmujoco()
-_mj_step1 = _LIB.mj_step1
-_mj_step1.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
-_mj_step1.restype = None
-_mj_step2 = _LIB.mj_step2
-_mj_step2.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
-_mj_step2.restype = None
+COMPILED_LOOP_AVAILABLE = _LIB is not None
+if _LIB is not None:
+    _mj_step1 = _LIB.mj_step1
+    _mj_step1.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
+    _mj_step1.restype = None
+    _mj_step2 = _LIB.mj_step2
+    _mj_step2.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
+    _mj_step2.restype = None
 
 WARNING_NAMES = tuple(k for k in mujoco.mjtWarning.__members__ if k != "mjNWARNING")
 
@@ -121,65 +153,6 @@ N_Z = 3
 STATUS_OK, STATUS_WARNING, STATUS_NONFINITE, STATUS_SPEED, STATUS_ROLL, STATUS_TIPPED = range(6)
 TIP_COS = 0.5  # base z axis more than 60 degrees from vertical: the vehicle tipped over
 N_BODY_SIGNALS = len(BODY_SIGNALS)  # _body_signals writes them in this order
-
-
-# mjData's leading fields up to ``warning`` (mujoco/include/mujoco/mjdata.h), to locate the
-# warning counters; the layout is verified against the bindings before use.
-_MJDATA_HEAD = [
-    ("narena", ctypes.c_int64),
-    ("nbuffer", ctypes.c_int64),
-    ("nplugin", ctypes.c_int),
-    ("pstack", ctypes.c_size_t),
-    ("pbase", ctypes.c_size_t),
-    ("parena", ctypes.c_size_t),
-    ("threadpool", ctypes.c_size_t),
-    ("threadlock", ctypes.c_bool),
-    ("maxuse_stack", ctypes.c_int64),
-    ("maxuse_arena", ctypes.c_int64),
-    ("maxuse_con", ctypes.c_int),
-    ("maxuse_efc", ctypes.c_int),
-]
-_MJ_NISLAND, _MJ_NSOLVER = 20, 200
-
-
-def _warning_counters(data: mujoco.MjData) -> np.ndarray:
-    """An int32 view (mjNWARNING, 2) = (lastinfo, number) of ``data.warning``, verified."""
-
-    class SolverStat(ctypes.Structure):
-        _fields_ = [
-            ("improvement", ctypes.c_double),
-            ("gradient", ctypes.c_double),
-            ("lineslope", ctypes.c_double),
-            ("nactive", ctypes.c_int),
-            ("nchange", ctypes.c_int),
-            ("neval", ctypes.c_int),
-            ("nupdate", ctypes.c_int),
-        ]
-
-    n_warn = len(WARNING_NAMES)
-
-    class Head(ctypes.Structure):
-        _fields_ = [
-            *_MJDATA_HEAD,
-            ("solver", SolverStat * (_MJ_NISLAND * _MJ_NSOLVER)),
-            ("solver_niter", ctypes.c_int * _MJ_NISLAND),
-            ("solver_nnz", ctypes.c_int * _MJ_NISLAND),
-            ("solver_fwdinv", ctypes.c_double * 2),
-            ("warning", ctypes.c_int32 * (2 * n_warn)),
-        ]
-
-    view = np.ctypeslib.as_array(Head.from_address(data._address).warning).reshape(n_warn, 2)
-    saved = [(w.lastinfo, w.number) for w in data.warning]
-    for j in range(n_warn):
-        data.warning[j].lastinfo = 1000 + j
-        data.warning[j].number = 2000 + j
-    ok = all(view[j, 0] == 1000 + j and view[j, 1] == 2000 + j for j in range(n_warn))
-    for j, (info, number) in enumerate(saved):
-        data.warning[j].lastinfo = info
-        data.warning[j].number = number
-    if not ok:
-        raise RuntimeError("mjData layout differs from this mujoco version's header")
-    return view
 
 
 @numba.njit(cache=True)
@@ -286,12 +259,8 @@ def _disturbance(btab, ctl, qpos, xpos, xipos, xfrc):
     xfrc[b, 5] = rx * fy_w - ry * fx_w + ctl[C_DIST_MZ]
 
 
-# not cached: numba cannot cache a function that calls ctypes functions (about 2 s to compile)
-@numba.njit(cache=False)
-def _run(
-    n_steps,
-    model_ptr,
-    data_ptr,
+@numba.njit(cache=True)
+def _before_step2(
     itab,
     ftab,
     s,
@@ -308,57 +277,150 @@ def _run(
     cvel,
     subtree_com,
     xfrc,
-    warn,
     wout,
-    out,
-    write_out,
 ):
-    """``n_steps`` physics steps; returns (steps done, status) and fills ``out`` rows."""
-    n_warn = warn.shape[0]
-    warn0 = np.empty(n_warn, dtype=np.int32)
-    for j in range(n_warn):
-        warn0[j] = warn[j, 1]
-    nw = itab.shape[0]
+    """Between ``mj_step1`` and ``mj_step2``: the speed loop, the tyre forces, the disturbance."""
+    _controls(itab, ftab, btab, ctl, z, qpos, qvel, ctrl, s[ty.S_DT])
+    if btab[B_TYRES] != 0:
+        ty.apply_tyre_forces(
+            itab, ftab, s, xipos, xmat, cvel, subtree_com, qvel, ctrl, sensordata, xfrc, wout
+        )
+    _disturbance(btab, ctl, qpos, xpos, xipos, xfrc)
+
+
+@numba.njit(cache=True)
+def _after_step2(
+    k, itab, btab, ctl, qpos, qvel, sensordata, warn, warn0, wout, row, out, write_out
+):
+    """After ``mj_step2``: warnings, checks and the signal row k; returns the status."""
+    for j in range(warn.shape[0]):
+        if warn[j] != warn0[j]:
+            return STATUS_WARNING + 10 * j
+    for j in range(qvel.shape[0]):
+        if not math.isfinite(qvel[j]):
+            return STATUS_NONFINITE
+    for j in range(qpos.shape[0]):
+        if not math.isfinite(qpos[j]):
+            return STATUS_NONFINITE
+    _body_signals(btab, qpos, qvel, sensordata, row)
+    if math.hypot(row[3], row[4]) > ctl[C_SPEED_MAX]:
+        return STATUS_SPEED
+    if abs(row[6]) > 0.5 * math.pi:
+        return STATUS_ROLL
+    a = btab[B_QPOS_FREE]
+    qx, qy = qpos[a + 4], qpos[a + 5]
+    if 1.0 - 2.0 * (qx * qx + qy * qy) < TIP_COS:
+        return STATUS_TIPPED
+    if write_out:
+        nw = itab.shape[0]
+        for j in range(N_BODY_SIGNALS):
+            out[k, j] = row[j]
+        base = N_BODY_SIGNALS
+        for i in range(nw):
+            out[k, base + i] = qvel[itab[i, ty.I_SPIN_DOF]]
+            out[k, base + nw + i] = wout[i, ty.O_LOAD]
+            out[k, base + 2 * nw + i] = wout[i, ty.O_SLIP]
+            out[k, base + 3 * nw + i] = wout[i, ty.O_FY]
+    return STATUS_OK
+
+
+def _run_python(n_steps, model, data, tables, views, warn, wout, out, write_out):
+    """The loop in Python (mj_step1, the numba kernels, mj_step2): where libmujoco cannot
+    be loaded through ctypes. The same kernels in the same order give the same numbers."""
+    itab, ftab, s, btab, ctl, z = tables
+    qpos, qvel, ctrl, sensordata, xpos, xipos, xmat, cvel, subtree_com, xfrc = views
+    warn0 = warn.copy()
     row = np.empty(N_BODY_SIGNALS)
-    tyres_on = btab[B_TYRES] != 0
-    dt = s[ty.S_DT]
     for k in range(n_steps):
-        _mj_step1(model_ptr, data_ptr)
-        _controls(itab, ftab, btab, ctl, z, qpos, qvel, ctrl, dt)
-        if tyres_on:
-            ty.apply_tyre_forces(
-                itab, ftab, s, xipos, xmat, cvel, subtree_com, qvel, ctrl, sensordata, xfrc, wout
-            )
-        _disturbance(btab, ctl, qpos, xpos, xipos, xfrc)
-        _mj_step2(model_ptr, data_ptr)
-        for j in range(n_warn):
-            if warn[j, 1] != warn0[j]:
-                return k, STATUS_WARNING + 10 * j
-        for j in range(qvel.shape[0]):
-            if not math.isfinite(qvel[j]):
-                return k, STATUS_NONFINITE
-        for j in range(qpos.shape[0]):
-            if not math.isfinite(qpos[j]):
-                return k, STATUS_NONFINITE
-        _body_signals(btab, qpos, qvel, sensordata, row)
-        if math.hypot(row[3], row[4]) > ctl[C_SPEED_MAX]:
-            return k, STATUS_SPEED
-        if abs(row[6]) > 0.5 * math.pi:
-            return k, STATUS_ROLL
-        a = btab[B_QPOS_FREE]
-        qx, qy = qpos[a + 4], qpos[a + 5]
-        if 1.0 - 2.0 * (qx * qx + qy * qy) < TIP_COS:
-            return k, STATUS_TIPPED
-        if write_out:
-            for j in range(N_BODY_SIGNALS):
-                out[k, j] = row[j]
-            base = N_BODY_SIGNALS
-            for i in range(nw):
-                out[k, base + i] = qvel[itab[i, ty.I_SPIN_DOF]]
-                out[k, base + nw + i] = wout[i, ty.O_LOAD]
-                out[k, base + 2 * nw + i] = wout[i, ty.O_SLIP]
-                out[k, base + 3 * nw + i] = wout[i, ty.O_FY]
+        mujoco.mj_step1(model, data)
+        _before_step2(
+            itab,
+            ftab,
+            s,
+            btab,
+            ctl,
+            z,
+            qpos,
+            qvel,
+            ctrl,
+            sensordata,
+            xpos,
+            xipos,
+            xmat,
+            cvel,
+            subtree_com,
+            xfrc,
+            wout,
+        )
+        mujoco.mj_step2(model, data)
+        status = _after_step2(
+            k, itab, btab, ctl, qpos, qvel, sensordata, warn, warn0, wout, row, out, write_out
+        )
+        if status != STATUS_OK:
+            return k, status
     return n_steps, STATUS_OK
+
+
+if COMPILED_LOOP_AVAILABLE:
+    # not cached: numba cannot cache a function that calls ctypes functions (about 2 s to
+    # compile, once per process, on the first step)
+    @numba.njit(cache=False)
+    def _run(
+        n_steps,
+        model_ptr,
+        data_ptr,
+        itab,
+        ftab,
+        s,
+        btab,
+        ctl,
+        z,
+        qpos,
+        qvel,
+        ctrl,
+        sensordata,
+        xpos,
+        xipos,
+        xmat,
+        cvel,
+        subtree_com,
+        xfrc,
+        warn,
+        wout,
+        out,
+        write_out,
+    ):
+        """``n_steps`` physics steps; returns (steps done, status) and fills ``out`` rows."""
+        warn0 = warn.copy()
+        row = np.empty(N_BODY_SIGNALS)
+        for k in range(n_steps):
+            _mj_step1(model_ptr, data_ptr)
+            _before_step2(
+                itab,
+                ftab,
+                s,
+                btab,
+                ctl,
+                z,
+                qpos,
+                qvel,
+                ctrl,
+                sensordata,
+                xpos,
+                xipos,
+                xmat,
+                cvel,
+                subtree_com,
+                xfrc,
+                wout,
+            )
+            _mj_step2(model_ptr, data_ptr)
+            status = _after_step2(
+                k, itab, btab, ctl, qpos, qvel, sensordata, warn, warn0, wout, row, out, write_out
+            )
+            if status != STATUS_OK:
+                return k, status
+        return n_steps, STATUS_OK
 
 
 def _yaw_quat(yaw: float) -> np.ndarray:
@@ -372,7 +434,9 @@ class MujocoPlant:
     ``tyre_forces=False`` (frictionless and no tyre forces: the bare model, for
     benchmarks), ``steer_lag=False`` (no steering filter),
     ``speed_loop_bandwidth_radps`` (4, as the analytical plants),
-    ``wheel_speed_bandwidth_radps`` (diffdrive wheel loops, 20).
+    ``wheel_speed_bandwidth_radps`` (diffdrive wheel loops, 20),
+    ``compiled_loop`` (default: where libmujoco loads; False steps in Python with
+    the same kernels and the same numbers, slower).
     """
 
     def __init__(
@@ -385,7 +449,16 @@ class MujocoPlant:
         steer_lag: bool = True,
         speed_loop_bandwidth_radps: float = 4.0,
         wheel_speed_bandwidth_radps: float = 20.0,
+        compiled_loop: bool | None = None,
     ) -> None:
+        # None: the compiled loop where libmujoco loads through ctypes, else the Python one
+        self.compiled_loop = COMPILED_LOOP_AVAILABLE if compiled_loop is None else compiled_loop
+        if self.compiled_loop and not COMPILED_LOOP_AVAILABLE:
+            raise InputError(
+                "plant",
+                "compiled_loop",
+                "libmujoco cannot be loaded here: use compiled_loop = false",
+            )
         for name, value in (
             ("speed_loop_bandwidth_radps", speed_loop_bandwidth_radps),
             ("wheel_speed_bandwidth_radps", wheel_speed_bandwidth_radps),
@@ -403,7 +476,9 @@ class MujocoPlant:
         self._wheel_names = tuple(w.name for w in vehicle.wheels())
         self._signal_names = signal_names(self._wheel_names)
         self._build_tables(tyre_forces, speed_loop_bandwidth_radps, wheel_speed_bandwidth_radps)
-        self._warn = _warning_counters(self.data)
+        # live views of mjData's warning counters (the bindings' strided arrays)
+        self._warn = self.data.warning.number
+        self._warn_info = self.data.warning.lastinfo
         self._wout = np.zeros((len(self._wheel_names), ty.N_OCOLS))
         self._empty_out = np.zeros((1, len(self._signal_names)))
         self._row = np.empty(N_BODY_SIGNALS)
@@ -561,31 +636,50 @@ class MujocoPlant:
             )
         d = self.data
         t0 = self.time_s
-        done, status = _run(
-            int(n_steps),
-            self.model._address,
-            d._address,
-            self._itab,
-            self._ftab,
-            self._scalars,
-            self._btab,
-            self._ctl,
-            self._z,
-            d.qpos,
-            d.qvel,
-            d.ctrl,
-            d.sensordata,
-            d.xpos,
-            d.xipos,
-            d.xmat,
-            d.cvel,
-            d.subtree_com,
-            d.xfrc_applied,
-            self._warn,
-            self._wout,
-            out if write else self._empty_out,
-            write,
-        )
+        target = out if write else self._empty_out
+        if self.compiled_loop:
+            done, status = _run(
+                int(n_steps),
+                self.model._address,
+                d._address,
+                self._itab,
+                self._ftab,
+                self._scalars,
+                self._btab,
+                self._ctl,
+                self._z,
+                d.qpos,
+                d.qvel,
+                d.ctrl,
+                d.sensordata,
+                d.xpos,
+                d.xipos,
+                d.xmat,
+                d.cvel,
+                d.subtree_com,
+                d.xfrc_applied,
+                self._warn,
+                self._wout,
+                target,
+                write,
+            )
+        else:
+            tables = (self._itab, self._ftab, self._scalars, self._btab, self._ctl, self._z)
+            views = (
+                d.qpos,
+                d.qvel,
+                d.ctrl,
+                d.sensordata,
+                d.xpos,
+                d.xipos,
+                d.xmat,
+                d.cvel,
+                d.subtree_com,
+                d.xfrc_applied,
+            )
+            done, status = _run_python(
+                int(n_steps), self.model, d, tables, views, self._warn, self._wout, target, write
+            )
         self._steps += done + (1 if status != STATUS_OK else 0)
         if status != STATUS_OK:
             raise SimulationError(t0 + (done + 1) * self._dt, self._reason(status, done))
@@ -595,7 +689,7 @@ class MujocoPlant:
     def _reason(self, status: int, done: int) -> str:
         if status % 10 == STATUS_WARNING:
             j = status // 10
-            info = int(self._warn[j, 0])
+            info = int(self._warn_info[j])
             detail = f" at DOF {info}" if "BADQ" in WARNING_NAMES[j] else f" (info {info})"
             return f"MuJoCo warning {WARNING_NAMES[j]}{detail}"
         return {
