@@ -39,7 +39,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-import control
 import numpy as np
 
 from concic.controllers.base import (
@@ -58,6 +57,8 @@ from concic.vehicles import Vehicle
 
 def lqr_gain(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.ndarray:
     """State-feedback gain K of (7.35)-(7.36), u = -K x, from python-control's Riccati solver."""
+    import control  # imported at the first design, not with the registry
+
     gain, _, _ = control.lqr(a, b, q, np.atleast_2d(r))
     return np.asarray(gain, dtype=float)
 

@@ -14,12 +14,15 @@ python-control ``StateSpace`` objects with named signals.
 from __future__ import annotations
 
 from enum import StrEnum
+from typing import TYPE_CHECKING
 
-import control
 import numpy as np
 
 from concic.core.units import GRAVITY_MPS2
 from concic.vehicles import Vehicle
+
+if TYPE_CHECKING:
+    import control
 
 STATES_2DOF = ("lateral_speed_mps", "yaw_rate_radps")
 STATES_3DOF = ("lateral_speed_mps", "yaw_rate_radps", "roll_rate_radps", "roll_rad")
@@ -169,6 +172,8 @@ def _ss(a_mat, b_mat, states, mode: SteerMode | str, inputs, name: str, speed_mp
     c_ay, d_ay = lateral_accel_row(a_mat, b_mat, speed_mps)
     c_mat = np.vstack([np.eye(len(states)), c_ay])
     d_mat = np.vstack([np.zeros((len(states), b_sel.shape[1])), d_ay @ t])
+    import control  # only the state-space builders need python-control
+
     return control.ss(
         a_mat,
         b_sel,

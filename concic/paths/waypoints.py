@@ -14,7 +14,6 @@ import math
 from pathlib import Path as FilePath
 
 import numpy as np
-from scipy import interpolate
 
 from concic.core.errors import InputError
 from concic.paths.base import Path
@@ -84,6 +83,8 @@ def spline_path(
     degree = min(3, n_pts - 1 - (1 if closed else 0))
     if degree < 1:
         raise InputError(name, "waypoints", "a closed path needs at least three distinct points")
+    from scipy import interpolate  # imported here: a run on a shape never needs it
+
     tck, _ = interpolate.splprep(
         [points[:, 0], points[:, 1]],
         u=chord,
