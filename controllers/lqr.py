@@ -8,7 +8,7 @@ the errors from the path, V_w and Omega from the vehicle state. The law is
 
 with K(V) the LQR gain minimising integral(x' Q x + R delta^2) for the error
 model at forward speed V (7.30)-(7.36), Q = diag(q_offset, q_lateral_speed,
-q_yaw_rate, q_heading): the Riccati equation is solved by python-control.
+q_yaw_rate, q_heading): the Riccati equation is solved by scipy, as python-control does.
 The feedforward (delta_ss, x_ss) is the error model's equilibrium on a path of
 constant curvature kappa (7.22 with x' = 0): delta_ss = L kappa (1 + A_s V^2), the kinematic
 angle plus the understeer term, and x_ss carries the steady sideslip
@@ -56,11 +56,21 @@ from concic.vehicles import Vehicle
 
 
 def lqr_gain(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """State-feedback gain K of (7.35)-(7.36), u = -K x, from python-control's Riccati solver."""
-    import control  # imported at the first design, not with the registry
+    """State-feedback gain K of (7.35)-(7.36), u = -K x: K = R^-1 B^T X, X the stabilising
+    solution of the continuous algebraic Riccati equation.
 
-    gain, _, _ = control.lqr(a, b, q, np.atleast_2d(r))
-    return np.asarray(gain, dtype=float)
+    The arithmetic of python-control's ``lqr`` (without slycot it calls this very scipy
+    solver, then the same ``solve``), without importing python-control into every run;
+    ``tests/test_lqr.py`` checks the gains against ``control.lqr``.
+    """
+    from scipy.linalg import solve_continuous_are
+
+    a_mat = np.array(a, dtype=float, ndmin=2)
+    b_mat = np.array(b, dtype=float, ndmin=2)
+    q_mat = np.array(q, dtype=float, ndmin=2)
+    r_mat = np.array(np.atleast_2d(r), dtype=float, ndmin=2)
+    x = solve_continuous_are(a_mat, b_mat, q_mat, r_mat)
+    return np.asarray(np.linalg.solve(r_mat, b_mat.T @ x), dtype=float)
 
 
 @dataclass(frozen=True)

@@ -422,3 +422,17 @@ def test_parameters_refuse_bad_values():
         PreviewParams(horizon_s=-0.1)
     with pytest.raises(InputError, match="vehicle"):
         _ready(DoubleSteerLqrController(), PRESETS["tricycle"])
+
+
+def test_lqr_gain_equals_python_controls_lqr():
+    """The gain without python-control is python-control's gain (every shipped design)."""
+    import control
+
+    from concic.controllers.lqr import LqrController, lqr_gain
+
+    ctrl = LqrController()
+    for speed in (0.3, 1.0, 2.0):
+        model = ctrl.model(V3, speed)
+        q, r = ctrl.weights()
+        expected, _, _ = control.lqr(model.a, model.b, q, r)
+        np.testing.assert_array_equal(lqr_gain(model.a, model.b, q, r), expected)
