@@ -191,7 +191,7 @@ def per_step_vs_pythonrobotics() -> dict:
     scenario = load_scenario(
         scenarios_dir() / "circle.toml", ("plant=nonlinear3", "simulation.duration_s=10.0")
     )
-    plant = make_plant("kinematic", scenario.vehicle, scenario.simulation.physics_dt_s)
+    plant = make_plant(scenario.plant, scenario.vehicle, scenario.simulation.physics_dt_s)
     simulate(scenario, plant=plant)  # compile
     n_ctrl = round(scenario.simulation.duration_s / scenario.simulation.control_dt_s)
     from concic.paths import make_path

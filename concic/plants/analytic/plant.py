@@ -130,6 +130,10 @@ class AnalyticPlant:
         self._loop = _SpeedLoop(vehicle, speed_loop_bandwidth_radps)
         self._solver = {"method": method, "rtol": rtol, "atol": atol}
         self._driven = [w for w in vehicle.wheels() if w.driven]
+        # looked up once: the vehicle is frozen and a command is set every control step
+        self._steer_limit = vehicle.max_steer_rad
+        self._steers_front = Axle.FRONT in vehicle.steered_axles
+        self._steers_rear = Axle.REAR in vehicle.steered_axles
         self._disturbance = (0.0, 0.0)
         self._speed_limit = 100.0 * vehicle.max_speed_mps
         self._steps = 0
@@ -211,10 +215,9 @@ class AnalyticPlant:
                 f"{type(self).__name__} for layout {self.vehicle.layout} needs a SteerCommand, "
                 f"got {type(command).__name__}",
             )
-        lim = self.vehicle.max_steer_rad
-        axles = self.vehicle.steered_axles
-        front = min(max(command.front_steer_rad, -lim), lim) if Axle.FRONT in axles else 0.0
-        rear = min(max(command.rear_steer_rad, -lim), lim) if Axle.REAR in axles else 0.0
+        lim = self._steer_limit
+        front = min(max(command.front_steer_rad, -lim), lim) if self._steers_front else 0.0
+        rear = min(max(command.rear_steer_rad, -lim), lim) if self._steers_rear else 0.0
         self._steer_cmd = (front, rear)
         if command.drive_torque_nm is not None:
             torques = tuple(command.drive_torque_nm)
