@@ -439,6 +439,13 @@ def run_linear(
     return Trace(kind, times, signals, has_roll=i_roll >= 0)
 
 
+def validation_options(kind: str) -> dict[str, Any]:
+    """Plant options for validation: the bicycle plants integrate with the adaptive
+    ``solve_ivp`` (error-controlled whatever the physics step), not the fixed-step RK4
+    runs use, so a model compared at its sample step is not judged by its integrator."""
+    return {"integrator": "solve_ivp"} if kind in ("nonlinear3", "nonlinear2") else {}
+
+
 def model_available(kind: str) -> bool:
     """Whether the installed code provides the model (plants may still be under construction)."""
     if kind in LINEAR_KINDS:
@@ -459,7 +466,7 @@ def run_model(
     """The response of one model: a plant kind, or one of the linear models."""
     if kind in LINEAR_KINDS:
         return run_linear(v, kind, m, sample_dt_s)
-    plant = make_plant(kind, v, physics_dt_s or sample_dt_s)
+    plant = make_plant(kind, v, physics_dt_s or sample_dt_s, **validation_options(kind))
     return run_plant(plant, m, sample_dt_s, kind, has_roll=kind not in _NO_ROLL)
 
 
@@ -707,7 +714,7 @@ def compare(
             raise ParameterError(
                 "sim", f"plant kind {sim_kind!r} is not available in this installation"
             )
-        sim_plant = make_plant(sim_kind, v, sim_physics_dt_s)
+        sim_plant = make_plant(sim_kind, v, sim_physics_dt_s, **validation_options(sim_kind))
     if models is None:
         chosen = [k for k in MODEL_KINDS if model_available(k)]
         unavailable = tuple(k for k in MODEL_KINDS if k not in chosen)

@@ -257,6 +257,7 @@ def simulate(
     controller: Any = None,
     on_control_step: Callable[[float], None] | None = None,
     revision: str | bool | None = False,
+    built: tuple[Any, Any] | None = None,
 ) -> RunResult:
     """Run the scenario on a ``concic.run.closed_loop.ClosedLoop`` to its end.
 
@@ -265,9 +266,12 @@ def simulate(
     every physics step finished before. ``recorder`` (a
     ``concic.io.recording.RunRecorder``) receives the arrays in blocks while the
     run goes. ``controller`` (an object) replaces the scenario's controller.
-    ``on_control_step(t)`` is a test hook.
+    ``on_control_step(t)`` is a test hook. ``built``: the ``build_loop`` pair, when the
+    caller built it already (``run_scenario`` does, before it writes anything).
     """
-    loop, run = build_loop(scenario, plant=plant, controller=controller, progress=progress)
+    if built is None:
+        built = build_loop(scenario, plant=plant, controller=controller, progress=progress)
+    loop, run = built
     buf, path = run.buf, loop.path
     names = loop.signal_names
     sent = [0, 0]  # rows and control instants already sent to the recorder
@@ -488,6 +492,9 @@ def run_scenario(
             on_control_step=on_control_step,
         )
 
+    # the loop is built before the folder exists: a refusal leaves nothing, and the run
+    # starts as soon as the recording does (a Ctrl-C then always finds the loop running)
+    built = build_loop(scenario, plant=plant, controller=controller, progress=progress)
     root = Path(out_dir)
     created = [d for d in (root / scenario.name, root) if not d.exists()]
     run_dir = _new_run_dir(root, scenario.name)
@@ -515,6 +522,7 @@ def run_scenario(
                 controller=controller,
                 on_control_step=on_control_step,
                 revision=revision,
+                built=built,
             )
         finally:
             if recorder is not None:
