@@ -17,7 +17,9 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
+import sys
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 from concic.core.errors import InputError
@@ -55,8 +57,29 @@ def _source(name: str) -> str:
     return f"controller {name!r}"
 
 
-def controller_class(name: str) -> type:
-    """The class behind a registry name or ``module:Class``; InputError when none."""
+def _import_module(module_name: str, search_dir: Path | None) -> Any:
+    """Import ``module_name``; not found on sys.path, try the scenario file's folder."""
+    try:
+        return importlib.import_module(module_name)
+    except ModuleNotFoundError as err:
+        top = module_name.split(".")[0]
+        if search_dir is None or err.name != top:
+            raise
+        folder = str(search_dir)
+        sys.path.insert(0, folder)
+        try:
+            importlib.invalidate_caches()
+            return importlib.import_module(module_name)
+        finally:
+            sys.path.remove(folder)
+
+
+def controller_class(name: str, search_dir: Path | None = None) -> type:
+    """The class behind a registry name or ``module:Class``; InputError when none.
+
+    A ``module:Class`` not importable from sys.path is looked for in ``search_dir``
+    (the scenario file's folder, so a controller can sit beside its scenario).
+    """
     if not isinstance(name, str) or not name.strip():
         raise InputError("controller", "name", f"must be a non-empty string, got {name!r}")
     target = REGISTRY.get(name)
@@ -72,7 +95,7 @@ def controller_class(name: str) -> type:
     if not module_name or not class_name or ":" in class_name:
         raise InputError(_source(name), "name", "must be module:Class, e.g. my_pkg.ctrl:MyCtrl")
     try:
-        module = importlib.import_module(module_name)
+        module = _import_module(module_name, search_dir)
     except ImportError as err:
         # only a missing *named* module is the user's fault; a missing dependency says which
         raise InputError(
@@ -118,10 +141,13 @@ def _build_params(cls: type, name: str, params: Mapping[str, Any]) -> Any:
     raise InputError(source, "Params", "Params must be a dataclass")
 
 
-def resolve_controller(name: str, params: Mapping[str, Any] | None = None) -> Any:
-    """A controller instance from a registry name or ``module:Class`` and its parameter table."""
+def resolve_controller(
+    name: str, params: Mapping[str, Any] | None = None, search_dir: Path | None = None
+) -> Any:
+    """A controller instance from a registry name or ``module:Class`` and its parameter table
+    (``search_dir``: see ``controller_class``)."""
     params = dict(params or {})
-    cls = controller_class(name)
+    cls = controller_class(name, search_dir)
     built = _build_params(cls, name, params)
     try:
         controller = cls() if built is None else cls(built)

@@ -185,3 +185,45 @@ def test_layout_mismatch_is_refused_at_reset():
     dd = resolve_controller("diffdrive", {})
     with pytest.raises(InputError):
         dd.reset(PRESETS["concic3"], make_path({"shape": "line", "length_m": 5.0}, "t"))
+
+
+def test_module_class_resolves_beside_the_scenario_file(tmp_path):
+    """A scenario names ``module:Class`` of a file in its own folder; nothing on sys.path."""
+    from concic.run.runner import run_scenario
+
+    name = "concic_beside_scenario_ctrl"
+    folder = tmp_path / "study"
+    folder.mkdir()
+    (folder / f"{name}.py").write_text(textwrap.dedent(USER_MODULE))
+    scenario = folder / "s.toml"
+    scenario.write_text(
+        textwrap.dedent(
+            f"""\
+            name = "beside"
+            plant = "kinematic"
+            [vehicle]
+            preset = "concic3"
+            [path]
+            shape = "line"
+            length_m = 20.0
+            [speed]
+            speed_mps = 1.0
+            [initial]
+            offset_m = 0.2
+            [controller]
+            name = "{name}:HoldLine"
+            params = {{ k = 1.5 }}
+            [simulation]
+            duration_s = 8.0
+            """
+        )
+    )
+    try:
+        result = run_scenario(scenario, record=False, figures=False)
+        assert result.status == "completed"
+        assert abs(result.offset_m[-1]) < 0.01  # the user's law drove the run
+        assert str(folder) not in sys.path  # the folder was searched, not left on the path
+    finally:
+        sys.modules.pop(name, None)
+    with pytest.raises(InputError, match="cannot import module"):
+        resolve_controller(f"{name}:HoldLine", {"k": 1.5})  # not beside a scenario: not found

@@ -91,8 +91,10 @@ def make_scenario_plant(scenario: Scenario) -> Any:
 
 def _load_controller(scenario: Scenario) -> Any:
     from concic.controllers import resolve_controller
+    from concic.run.scenario import scenario_folder
 
-    return resolve_controller(scenario.controller.name, dict(scenario.controller.params))
+    spec = scenario.controller
+    return resolve_controller(spec.name, dict(spec.params), scenario_folder(scenario.source))
 
 
 class _Progress:

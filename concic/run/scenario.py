@@ -469,10 +469,16 @@ def check_controller(spec: ControllerSpec, source: str) -> None:
     from concic.controllers import resolve_controller  # the registry, issue 4
 
     try:
-        resolve_controller(spec.name, dict(spec.params))
+        resolve_controller(spec.name, dict(spec.params), scenario_folder(source))
     except InputError as err:
         field_name = err.field if err.field.startswith("controller") else f"controller.{err.field}"
         raise InputError(source, field_name, err.message) from None
+
+
+def scenario_folder(source: str) -> Path | None:
+    """The folder of a scenario file (where a ``module:Class`` controller may sit)."""
+    folder = Path(source).parent
+    return folder if Path(source).is_file() else None
 
 
 def build_path(path_spec: Mapping[str, Any], source: str) -> Any:
@@ -495,7 +501,8 @@ def _check_controller_fits(source: str, spec: ControllerSpec, vehicle: Vehicle, 
     from concic.controllers import resolve_controller
 
     try:
-        resolve_controller(spec.name, dict(spec.params)).reset(vehicle, path)
+        folder = scenario_folder(source)
+        resolve_controller(spec.name, dict(spec.params), folder).reset(vehicle, path)
     except InputError as err:
         raise InputError(
             source, "controller.name", f"{spec.name!r} cannot drive this vehicle: {err.message}"
