@@ -13,7 +13,8 @@
   ``lqr_steer_control`` algorithm, re-implemented here as that script does it
   (kinematic bicycle, a discrete Riccati equation iterated every step, the
   nearest course point searched over the whole course in Python), over
-  concic's control step (kinematic plant, shipped LQR) on the same circle.
+  concic's control step (the runner's loop: nonlinear3 plant, shipped LQR, sensor,
+  recording buffers; set-up and summary excluded) on the same circle.
   Goal >= 30.
 * ``fixed_cost_s`` (absolute, not a ratio): wall time of a fresh interpreter
   importing concic and running a 0.1 s kinematic scenario with nothing
@@ -202,9 +203,20 @@ def per_step_vs_pythonrobotics() -> dict:
     cx, cy, cyaw, ck = (states[:, j].tolist() for j in range(4))
     wheelbase = scenario.vehicle.wheelbase_m
     n_pr = 300
+    from concic.run.runner import build_loop
+
+    def concic_steps() -> float:
+        """Seconds per control step of the runner's own loop (set-up and summary excluded)."""
+        loop, _ = build_loop(scenario, plant=plant)
+        loop.reset()
+        t0 = time.perf_counter()
+        while not loop.done:
+            loop.step()
+        return (time.perf_counter() - t0) / n_ctrl
+
     ratios, ours, theirs = [], [], []
     for _ in range(ROUNDS):
-        a = _timed(lambda: simulate(scenario, plant=plant)) / n_ctrl
+        a = concic_steps()
         b = _timed(lambda: _pr_run(cx, cy, cyaw, ck, n_pr, 0.1, wheelbase, 1.0)) / n_pr
         ours.append(a)
         theirs.append(b)
