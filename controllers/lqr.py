@@ -8,7 +8,7 @@ the errors from the path, V_w and Omega from the vehicle state. The law is
 
 with K(V) the LQR gain minimising integral(x' Q x + R delta^2) for the error
 model at forward speed V (7.30)-(7.36), Q = diag(q_offset, q_lateral_speed,
-q_yaw_rate, q_heading): the Riccati equation is solved by python-control.
+q_yaw_rate, q_heading): the Riccati equation is solved by scipy, as python-control does.
 The feedforward (delta_ss, x_ss) is the error model's equilibrium on a path of
 constant curvature kappa (7.22 with x' = 0): delta_ss = L kappa (1 + A_s V^2), the kinematic
 angle plus the understeer term, and x_ss carries the steady sideslip
@@ -34,11 +34,11 @@ front-steered CG needs the trim kappa filtered over the last b metres
 
 from __future__ import annotations
 
+import bisect
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-import control
 import numpy as np
 
 from concic.controllers.base import (
@@ -56,9 +56,21 @@ from concic.vehicles import Vehicle
 
 
 def lqr_gain(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """State-feedback gain K of (7.35)-(7.36), u = -K x, from python-control's Riccati solver."""
-    gain, _, _ = control.lqr(a, b, q, np.atleast_2d(r))
-    return np.asarray(gain, dtype=float)
+    """State-feedback gain K of (7.35)-(7.36), u = -K x: K = R^-1 B^T X, X the stabilising
+    solution of the continuous algebraic Riccati equation.
+
+    The arithmetic of python-control's ``lqr`` (without slycot it calls this very scipy
+    solver, then the same ``solve``), without importing python-control into every run;
+    ``tests/test_lqr.py`` checks the gains against ``control.lqr``.
+    """
+    from scipy.linalg import solve_continuous_are
+
+    a_mat = np.array(a, dtype=float, ndmin=2)
+    b_mat = np.array(b, dtype=float, ndmin=2)
+    q_mat = np.array(q, dtype=float, ndmin=2)
+    r_mat = np.array(np.atleast_2d(r), dtype=float, ndmin=2)
+    x = solve_continuous_are(a_mat, b_mat, q_mat, r_mat)
+    return np.asarray(np.linalg.solve(r_mat, b_mat.T @ x), dtype=float)
 
 
 @dataclass(frozen=True)
@@ -77,22 +89,25 @@ class SpeedSchedule:
     def __init__(self, speeds_mps: np.ndarray, design: Callable[[float], GainPoint]) -> None:
         self.speeds_mps = np.asarray(speeds_mps, dtype=float)
         self.points = [design(float(v)) for v in self.speeds_mps]
+        # every point's gain, x_ff and u_ff in one row: one interpolation per call
+        self._stack = np.array(
+            [np.concatenate([p.gain.ravel(), p.x_ff, p.u_ff]) for p in self.points]
+        )
+        g = self.points[0].gain
+        self._cuts = (g.size, g.size + self.points[0].x_ff.size, g.shape)
+        self._grid = self.speeds_mps.tolist()
 
     def at(self, speed_mps: float) -> GainPoint:
-        v = float(np.clip(speed_mps, self.speeds_mps[0], self.speeds_mps[-1]))
-        i = int(np.searchsorted(self.speeds_mps, v, side="right")) - 1
-        i = min(max(i, 0), len(self.points) - 2) if len(self.points) > 1 else 0
-        lo = self.points[i]
-        if len(self.points) == 1:
-            return lo
-        hi = self.points[i + 1]
-        w = (v - lo.speed_mps) / (hi.speed_mps - lo.speed_mps)
-        return GainPoint(
-            v,
-            (1 - w) * lo.gain + w * hi.gain,
-            (1 - w) * lo.x_ff + w * hi.x_ff,
-            (1 - w) * lo.u_ff + w * hi.u_ff,
-        )
+        grid = self._grid
+        v = min(max(float(speed_mps), grid[0]), grid[-1])
+        if len(grid) == 1:
+            return self.points[0]
+        i = bisect.bisect_right(grid, v) - 1
+        i = min(max(i, 0), len(grid) - 2)
+        w = (v - grid[i]) / (grid[i + 1] - grid[i])
+        row = (1 - w) * self._stack[i] + w * self._stack[i + 1]
+        n_gain, n_state, shape = self._cuts
+        return GainPoint(v, row[:n_gain].reshape(shape), row[n_gain:n_state], row[n_state:])
 
 
 def schedule_speeds(
@@ -164,8 +179,12 @@ def trim_curvatures(path: Path, s_m: float, lag_m: float, lead_m: float = 0.0):
     """
     if lag_m <= 1e-6:
         return path.curvature(s_m), path.curvature(s_m + lead_m)
-    nodes = zip(_LAGUERRE_X, _LAGUERRE_W, strict=True)
-    trim = float(sum(w * path.curvature(s_m - lag_m * x) for x, w in nodes))
+    weighted = getattr(path, "weighted_curvature", None)
+    if weighted is not None:  # compiled: the same sum, in the same order
+        trim = float(weighted(s_m, lag_m, _LAGUERRE_X, _LAGUERRE_W))
+    else:
+        nodes = zip(_LAGUERRE_X, _LAGUERRE_W, strict=True)
+        trim = float(sum(w * path.curvature(s_m - lag_m * x) for x, w in nodes))
     return trim, trim + (lead_m / lag_m) * (path.curvature(s_m) - trim)
 
 

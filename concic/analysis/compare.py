@@ -52,7 +52,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from concic.core.errors import InputError, ParameterError
-from concic.core.types import BODY_SIGNALS, Plant, Pose2D, SteerCommand, VehicleState, signal_names
+from concic.core.types import BODY_SIGNALS, Plant, SteerCommand
 from concic.core.units import GRAVITY_MPS2
 from concic.dynamics import linear as lin
 from concic.plants import PLANT_KINDS, make_plant
@@ -339,11 +339,16 @@ def sample_times(m: Manoeuvre, sample_dt_s: float) -> np.ndarray:
 def run_plant(
     plant: Plant, m: Manoeuvre, sample_dt_s: float, name: str, has_roll: bool = True
 ) -> Trace:
-    """Drive ``plant`` through the manoeuvre; one sample per command interval.
+    """Drive ``plant`` through the manoeuvre on the closed loop, commands given from outside.
 
-    Sample 0 is the reset state; sample k (k >= 1) is the plant's signal row
-    after the last physics step of interval k-1, i.e. at t_k.
+    The manoeuvre is open loop: a ``concic.run.closed_loop.ClosedLoop`` along a
+    straight reference (the start heading, no end) holds each command for one
+    sample. Sample 0 is the reset state; sample k (k >= 1) is the plant's
+    signal row after the last physics step of interval k-1, i.e. at t_k.
     """
+    from concic.paths.shapes import straight
+    from concic.run.closed_loop import ClosedLoop
+
     dt = plant.physics_dt_s
     n_sub = round(sample_dt_s / dt)
     if n_sub < 1 or abs(n_sub * dt - sample_dt_s) > 1e-9 * sample_dt_s:
@@ -356,17 +361,27 @@ def run_plant(
     cmds = m.commands(times[:-1])
     n_body = len(BODY_SIGNALS)
     rows = np.empty((len(times), n_body))
-    rows[0] = _body_row(plant.reset(Pose2D(), m.speed_mps))
-    out = np.empty((n_sub, len(signal_names(plant.wheel_names))))
+    reach_m = 2.0 * abs(m.speed_mps) * float(times[-1]) + 10.0
+    loop = ClosedLoop(
+        plant,
+        straight(reach_m),
+        getattr(plant, "vehicle", None),
+        duration_s=float(times[-1]),
+        control_dt_s=sample_dt_s,
+        speed_mps=m.speed_mps,
+        stop_at_path_end=False,
+        physics_rows=True,
+    )
+    rows[0] = _body_row(loop.reset())
     for k, (d_f, d_r) in enumerate(cmds):
-        plant.step(SteerCommand(float(d_f), float(d_r), speed_mps=m.speed_mps), n_sub, out=out)
-        rows[k + 1] = out[-1, :n_body]
+        result = loop.step(SteerCommand(float(d_f), float(d_r), speed_mps=m.speed_mps))
+        rows[k + 1] = result.physics_rows[-1, :n_body]
     signals = {s: rows[:, BODY_SIGNALS.index(s)].copy() for s in TRACE_SIGNALS}
     return Trace(name, times, signals, has_roll)
 
 
-def _body_row(state: VehicleState) -> np.ndarray:
-    return np.array([float(getattr(state, s)) for s in BODY_SIGNALS])
+def _body_row(obs: Any) -> np.ndarray:
+    return np.array([float(getattr(obs.state, s)) for s in BODY_SIGNALS])
 
 
 def linear_matrices(v: Vehicle, kind: str, speed: float) -> tuple[np.ndarray, np.ndarray, int]:
@@ -440,6 +455,13 @@ def run_linear(
     return Trace(kind, times, signals, has_roll=i_roll >= 0)
 
 
+def validation_options(kind: str) -> dict[str, Any]:
+    """Plant options for validation: the bicycle plants integrate with the adaptive
+    ``solve_ivp`` (error-controlled whatever the physics step), not the fixed-step RK4
+    runs use, so a model compared at its sample step is not judged by its integrator."""
+    return {"integrator": "solve_ivp"} if kind in ("nonlinear3", "nonlinear2") else {}
+
+
 def model_available(kind: str) -> bool:
     """Whether the installed code provides the model (plants may still be under construction)."""
     if kind in LINEAR_KINDS:
@@ -460,7 +482,7 @@ def run_model(
     """The response of one model: a plant kind, or one of the linear models."""
     if kind in LINEAR_KINDS:
         return run_linear(v, kind, m, sample_dt_s)
-    plant = make_plant(kind, v, physics_dt_s or sample_dt_s)
+    plant = make_plant(kind, v, physics_dt_s or sample_dt_s, **validation_options(kind))
     return run_plant(plant, m, sample_dt_s, kind, has_roll=kind not in _NO_ROLL)
 
 
@@ -725,7 +747,7 @@ def compare(
             raise ParameterError(
                 "sim", f"plant kind {sim_kind!r} is not available in this installation"
             )
-        sim_plant = make_plant(sim_kind, v, sim_physics_dt_s)
+        sim_plant = make_plant(sim_kind, v, sim_physics_dt_s, **validation_options(sim_kind))
     if models is None:
         chosen = [k for k in MODEL_KINDS if model_available(k)]
         unavailable = tuple(k for k in MODEL_KINDS if k not in chosen)
