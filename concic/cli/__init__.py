@@ -25,6 +25,7 @@ COMMAND_MODULES = (
     "concic.cli.commands.batch",
     "concic.cli.commands.replay",
     "concic.cli.commands.compare",
+    "concic.cli.commands.sweep",
 )
 
 

@@ -81,3 +81,40 @@ def output_dir(out: str | None, default: Path) -> Path:
 def print_json(data: Any) -> None:
     """The result as indented JSON on stdout; what JSON cannot hold (paths, ...) as text."""
     print(json.dumps(data, indent=2, default=str))
+
+
+def add_executor_options(p: Options, time_limit: bool = True) -> None:
+    """``--workers N``, ``--scheduler ADDRESS`` (and ``--time-limit S``): the Dask executor."""
+    p.add_argument(
+        "--workers",
+        metavar="N",
+        help="worker processes of the embedded Dask cluster (default: the core count)",
+    )
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="submit to an existing Dask cluster instead, e.g. tcp://host:8786",
+    )
+    if time_limit:
+        p.add_argument(
+            "--time-limit",
+            metavar="S",
+            help="wall-time limit per run in s; a run past it is stopped, status timeout",
+        )
+
+
+def executor_settings(args: argparse.Namespace) -> dict[str, Any]:
+    """``workers``, ``scheduler`` and ``time_limit_s`` from the executor options, checked."""
+    workers = None
+    if getattr(args, "workers", None) is not None:
+        try:
+            workers = int(args.workers)
+        except ValueError:
+            workers = 0
+        if workers < 1:
+            raise InputError("--workers", "N", f"must be an integer >= 1, got {args.workers!r}")
+    scheduler = getattr(args, "scheduler", None)
+    if scheduler is not None and workers is not None:
+        raise InputError("--workers", "N", "the cluster behind --scheduler sets its workers")
+    limit = optional_float(getattr(args, "time_limit", None), "--time-limit", "S", "s", low=0.0)
+    return {"workers": workers, "scheduler": scheduler, "time_limit_s": limit}

@@ -1,0 +1,404 @@
+"""Run many independent tasks on dask.distributed: a local cluster or an existing scheduler.
+
+``Executor(workers=N)`` starts an embedded ``LocalCluster`` of N single-threaded
+worker processes (default: the core count); ``Executor(scheduler="tcp://host:8786")``
+submits to a running cluster instead (``dask scheduler`` on one machine, ``dask
+worker tcp://host:8786`` on each of the others, the same concic installed on
+all). ``run(tasks, on_outcome)`` hands each task's ``Outcome`` to the callback
+as it finishes, in completion order. ``warm_up`` is a task every worker runs once
+before (a short version of the first run), so one-time costs of a fresh process
+(numba kernels, caches) stay out of the runs' own times.
+
+Robustness, each a property of this module:
+
+- A worker that dies loses only the tasks it had in flight; the scheduler
+  re-runs them on another worker (up to its ``allowed-failures``, then the
+  task's outcome is ``error``). At most two tasks per worker thread are
+  submitted at a time, so a kill loses little and the rest waits client-side.
+- ``time_limit_s``: a task that runs longer gets a ``timeout`` outcome. Inside
+  the worker a timer raises ``RunTimeout`` in the task's thread (between two
+  Python bytecodes, so a pure-Python hang stops too); a task stuck in native
+  code past twice the limit (+30 s) is given up on and its worker restarted.
+- Ctrl-C: the workers ignore SIGINT (no traceback of theirs reaches the
+  terminal); the client interrupts the tasks in flight (each sees a
+  KeyboardInterrupt, as a run under Ctrl-C does), collects what they return
+  for a few seconds, cancels the rest and raises KeyboardInterrupt.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import logging
+import os
+import signal
+import socket
+import sys
+import threading
+import time
+import traceback
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from typing import Any
+
+from concic.core.errors import InputError
+
+OUTCOMES = ("ok", "timeout", "error", "interrupted")
+INTERRUPT_GRACE_S = 5.0
+
+
+# a BaseException: the runner reports any Exception inside a run as the run failing
+class RunTimeout(BaseException):
+    """Raised inside a task's thread when it passes its wall-time limit."""
+
+
+@dataclass(frozen=True)
+class Task:
+    """A picklable call: ``fn(*args)`` run on a worker; ``key`` names it in outcomes."""
+
+    key: str
+    fn: Callable[..., Any]
+    args: tuple[Any, ...] = ()
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """What became of a task: ``status`` in ``OUTCOMES``; ``value`` is the function's result
+    (ok, interrupted when it returned one), or a message (timeout, error) with the traceback
+    in ``detail``."""
+
+    key: str
+    status: str
+    value: Any
+    wall_time_s: float
+    worker: str = ""
+    detail: str = ""
+
+
+# --- the worker side --------------------------------------------------------------------
+
+# threads running a task in this worker process: Ctrl-C on the client interrupts them
+_RUNNING: set[int] = set()
+_RUNNING_LOCK = threading.Lock()
+
+
+def _raise_in(thread_id: int, exc: type[BaseException]) -> None:
+    ctypes.pythonapi.PyThreadState_SetAsyncExc(ctypes.c_ulong(thread_id), ctypes.py_object(exc))
+
+
+def call_with_limit(fn: Callable[..., Any], args: tuple, time_limit_s: float | None) -> tuple:
+    """Run ``fn(*args)`` here; ``(status, value, wall_s, worker, detail)``."""
+    worker = ""
+    with contextlib.suppress(Exception):
+        from distributed import get_worker
+
+        worker = get_worker().address
+    tid = threading.get_ident()
+    lock = threading.Lock()
+    done = [False]
+
+    def expire() -> None:
+        with lock:
+            if not done[0]:
+                _raise_in(tid, RunTimeout)
+
+    timer = None
+    if time_limit_s is not None:
+        timer = threading.Timer(time_limit_s, expire)
+        timer.daemon = True
+    t0 = time.perf_counter()
+    with _RUNNING_LOCK:
+        _RUNNING.add(tid)
+    try:
+        try:
+            if timer is not None:
+                timer.start()
+            value = fn(*args)
+            status, detail = "ok", ""
+        finally:
+            # no exception can be scheduled in this thread once done is set
+            with lock:
+                done[0] = True
+            if timer is not None:
+                timer.cancel()
+            with _RUNNING_LOCK:
+                _RUNNING.discard(tid)
+    except RunTimeout:
+        wall = time.perf_counter() - t0
+        return "timeout", f"exceeded the wall-time limit of {time_limit_s:g} s", wall, worker, ""
+    except KeyboardInterrupt:
+        return "interrupted", "interrupted before it returned", time.perf_counter() - t0, worker, ""
+    except Exception as err:
+        wall = time.perf_counter() - t0
+        first = (str(err).splitlines() or [""])[0]
+        return "error", f"{type(err).__name__}: {first}", wall, worker, traceback.format_exc()
+    return status, value, time.perf_counter() - t0, worker, detail
+
+
+def interrupt_running() -> int:
+    """In a worker: a KeyboardInterrupt in every thread running a task; how many."""
+    with _RUNNING_LOCK:
+        threads = list(_RUNNING)
+    for tid in threads:
+        _raise_in(tid, KeyboardInterrupt)
+    return len(threads)
+
+
+def _warm_up() -> int:
+    """Import concic on a worker; its process id (tests kill workers by it)."""
+    # the first run on a fresh worker would otherwise pay these imports inside its wall time
+    import concic.plants.analytic
+    import concic.run.runner  # noqa: F401
+
+    return os.getpid()
+
+
+# --- the client side --------------------------------------------------------------------
+
+
+def _free_port(port: int) -> bool:
+    with socket.socket() as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+@contextlib.contextmanager
+def _sigint_ignored():
+    """SIGINT ignored for a while. Worker processes started inside inherit it (an ignored
+    signal stays ignored across exec, and Python then installs no KeyboardInterrupt
+    handler): a Ctrl-C at the terminal reaches the whole process group, and only the client
+    should act on it. The price: a Ctrl-C while the cluster starts is lost (press again).
+    Also used while wrapping up after a Ctrl-C, so a second press cannot cut that short."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+class Executor:
+    """A dask.distributed client for concic's runs (a context manager)."""
+
+    def __init__(
+        self,
+        workers: int | None = None,
+        scheduler: str | None = None,
+        time_limit_s: float | None = None,
+        progress: bool = True,
+        label: str = "runs",
+        warm_up: Task | None = None,
+    ) -> None:
+        if workers is not None and (isinstance(workers, bool) or workers < 1):
+            raise InputError("workers", "workers", f"must be an integer >= 1, got {workers!r}")
+        if scheduler is not None and workers is not None:
+            raise InputError("workers", "workers", "set by the cluster when a scheduler is given")
+        if time_limit_s is not None and not (time_limit_s > 0):
+            raise InputError("time_limit_s", "time_limit_s", f"must be > 0 s, got {time_limit_s}")
+        self.workers = workers or os.cpu_count() or 1
+        self.scheduler = scheduler
+        self.time_limit_s = time_limit_s
+        self.progress = progress
+        self.label = label
+        self.warm_up = warm_up
+        self.client: Any = None
+        self.cluster: Any = None
+        self.worker_pids: dict[str, int] = {}
+
+    # lifetime
+    def __enter__(self) -> Executor:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    def start(self) -> None:
+        from distributed import Client, LocalCluster
+
+        if self.scheduler is not None:
+            try:
+                self.client = Client(self.scheduler, timeout="10s")
+            except (OSError, TimeoutError) as err:
+                raise InputError(
+                    "scheduler", "scheduler", f"cannot reach {self.scheduler}: {err}"
+                ) from None
+        else:
+            dashboard = ":8787" if _free_port(8787) else ":0"
+            with _sigint_ignored():
+                self.cluster = LocalCluster(
+                    n_workers=self.workers,
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=dashboard,
+                    silence_logs=logging.ERROR,
+                )
+                self.client = Client(self.cluster)
+        self.worker_pids = self.client.run(_warm_up)
+        if self.warm_up is not None:
+            # one-time costs of a process (compiled kernels, caches) out of the first run's time
+            self.client.run(call_with_limit, self.warm_up.fn, self.warm_up.args, None)
+
+    def close(self) -> None:
+        # a worker torn down mid-task logs its complaint: nobody is listening any more
+        logging.getLogger("distributed").setLevel(logging.CRITICAL)
+        with contextlib.suppress(Exception):
+            if self.client is not None:
+                self.client.close(timeout=5)
+        with contextlib.suppress(Exception):
+            if self.cluster is not None:
+                self.cluster.close(timeout=5)
+        self.client = self.cluster = None
+
+    @property
+    def dashboard_link(self) -> str:
+        with contextlib.suppress(Exception):
+            return str(self.client.dashboard_link)
+        return ""
+
+    def threads(self) -> int:
+        return max(1, sum(self.client.nthreads().values()))
+
+    # running
+    def run(
+        self,
+        tasks: Iterable[Task],
+        on_outcome: Callable[[Outcome], bool | None],
+    ) -> dict[str, int]:
+        """Run every task; counts of outcomes by status. ``on_outcome`` may return True for
+        a failure the progress line should count (a run that diverged is an ``ok`` task).
+        Raises KeyboardInterrupt on Ctrl-C, after ``on_outcome`` got what the interrupted
+        tasks returned."""
+        pending = list(tasks)[::-1]  # pop() from the end keeps submission order
+        total = len(pending)
+        counts = dict.fromkeys(OUTCOMES, 0)
+        started: dict[Any, tuple[Task, float]] = {}
+        bar = self._bar = _ProgressLine(total, self.progress, self.label)
+
+        def top_up() -> None:
+            room = 2 * self.threads() - len(started)
+            while pending and room > 0:
+                task = pending.pop()
+                fut = self.client.submit(
+                    call_with_limit, task.fn, task.args, self.time_limit_s, key=task.key, pure=False
+                )
+                started[fut] = (task, time.monotonic())
+                room -= 1
+
+        def finish(fut: Any) -> None:
+            task, _ = started.pop(fut)
+            outcome = self._outcome(task, fut)
+            counts[outcome.status] += 1
+            if on_outcome(outcome) or outcome.status != "ok":
+                bar.failed += 1
+            bar.update(counts)
+
+        try:
+            top_up()
+            while started:
+                for fut in _next_batch(list(started), timeout_s=1.0):
+                    finish(fut)
+                self._give_up_on_hung(started, on_outcome, counts)
+                top_up()
+                bar.update(counts)
+        except KeyboardInterrupt:
+            self._interrupt(started, finish)
+            bar.close(counts)
+            raise
+        bar.close(counts)
+        return counts
+
+    def _outcome(self, task: Task, fut: Any) -> Outcome:
+        from distributed import KilledWorker
+
+        try:
+            status, value, wall, worker, detail = fut.result()
+        except KilledWorker:
+            msg = "its worker died each time it ran it (killed, out of memory or a crash)"
+            return Outcome(task.key, "error", msg, 0.0)
+        except Exception as err:  # the task never ran: cancelled or not deserializable
+            first = (str(err).splitlines() or [""])[0]
+            return Outcome(task.key, "error", f"{type(err).__name__}: {first}", 0.0)
+        return Outcome(task.key, status, value, wall, worker, detail)
+
+    def _give_up_on_hung(self, started: dict, on_outcome: Callable, counts: dict) -> None:
+        """A task past twice its limit (+30 s) is stuck in native code: report it, restart
+        the worker holding it so its thread is freed."""
+        if self.time_limit_s is None:
+            return
+        now = time.monotonic()
+        hung = [f for f, (_, t0) in started.items() if now - t0 > 2 * self.time_limit_s + 30.0]
+        if not hung:
+            return
+        processing = self.client.processing()
+        for fut in hung:
+            task, t0 = started.pop(fut)
+            holders = [w for w, keys in processing.items() if fut.key in keys]
+            fut.cancel()
+            if holders:
+                with contextlib.suppress(Exception):
+                    self.client.restart_workers(holders, raise_for_error=False)
+            msg = f"exceeded the wall-time limit of {self.time_limit_s:g} s and did not stop"
+            counts["timeout"] += 1
+            on_outcome(Outcome(task.key, "timeout", msg, now - t0, ",".join(holders)))
+            self._bar.failed += 1
+
+    def _interrupt(self, started: dict, finish: Callable) -> None:
+        """Ctrl-C: interrupt the tasks in flight, keep what they return, cancel the rest."""
+        from distributed import wait
+
+        with contextlib.suppress(Exception), _sigint_ignored():
+            self.client.run(interrupt_running)
+            wait(list(started), timeout=INTERRUPT_GRACE_S)
+        with _sigint_ignored():
+            for fut in list(started):
+                if fut.done():
+                    with contextlib.suppress(Exception):
+                        finish(fut)
+            with contextlib.suppress(Exception):
+                self.client.cancel(list(started))
+
+
+def _next_batch(futures: list, timeout_s: float) -> list:
+    """The futures finished within ``timeout_s`` (returns at the first), else none."""
+    from distributed import TimeoutError as DaskTimeout
+    from distributed import wait
+
+    try:
+        return list(wait(futures, timeout=timeout_s, return_when="FIRST_COMPLETED").done)
+    except (DaskTimeout, TimeoutError):
+        return []
+
+
+class _ProgressLine:
+    """``runs: 12 done, 1 failed, 27 left`` on stderr; rewritten in place on a terminal."""
+
+    def __init__(self, total: int, enabled: bool, label: str) -> None:
+        self.total = total
+        self.enabled = enabled and sys.stderr.isatty()
+        self.label = label
+        self._last = 0.0
+        self.failed = 0
+
+    def text(self, counts: dict[str, int]) -> str:
+        finished = sum(counts.values())
+        done = finished - self.failed
+        return f"  {self.label}: {done} done, {self.failed} failed, {self.total - finished} left"
+
+    def update(self, counts: dict[str, int]) -> None:
+        now = time.monotonic()
+        if not self.enabled or now - self._last < 0.2:
+            return
+        self._last = now
+        sys.stderr.write("\r" + self.text(counts))
+        sys.stderr.flush()
+
+    def close(self, counts: dict[str, int]) -> None:
+        if self.enabled:
+            sys.stderr.write("\r" + self.text(counts) + "\n")
+            sys.stderr.flush()
