@@ -655,9 +655,16 @@ def run_closed_loop_study(
     perturb: float = 0.2,
     overrides: tuple[str, ...] = (),
     parameters: tuple[str, ...] | None = None,
+    *,
+    workers: int | None = None,
+    scheduler: str | None = None,
 ) -> ClosedLoopStudy:
     """Run ``scenario`` (a Scenario or a file) nominally and with each plant parameter scaled
-    by 1 + perturb and 1 - perturb: 1 + 2 n_par runs of the runner's loop, nothing written."""
+    by 1 + perturb and 1 - perturb: 1 + 2 n_par runs of the runner's loop, nothing written.
+
+    With ``workers`` or ``scheduler`` the runs go to the Dask executor of
+    ``concic.run.executor`` (the nominal run first, alone: the study stops if it fails);
+    otherwise they run here, one after another."""
     from concic.run.scenario import Scenario, load_scenario
 
     if not (math.isfinite(perturb) and 0.0 < perturb < 1.0):
@@ -673,16 +680,55 @@ def run_closed_loop_study(
         if name not in CLOSED_LOOP_PARAMETERS:
             allowed = ", ".join(CLOSED_LOOP_PARAMETERS)
             raise InputError("parameters", name, f"unknown parameter; allowed: {allowed}")
-    nominal = _closed_loop_run(scenario, None, 1.0)
+    cases = [(name, f) for f in (1.0 + perturb, 1.0 - perturb) for name in names]
+    if workers is None and scheduler is None:
+        nominal = _check_nominal(scenario, _closed_loop_run(scenario, None, 1.0))
+        runs = [_closed_loop_run(scenario, name, f) for name, f in cases]
+    else:
+        runs, nominal = _on_executor(scenario, cases, workers, scheduler)
+    return ClosedLoopStudy(
+        scenario, perturb, names, nominal, tuple(runs[: len(names)]), tuple(runs[len(names) :])
+    )
+
+
+def _check_nominal(scenario: Any, nominal: ClosedLoopRun) -> ClosedLoopRun:
     if not nominal.completed:
         raise SimulationError(
             nominal.end_time_s,
             f"the nominal run of {scenario.name} did not complete ({nominal.status}): "
             f"{nominal.reason}",
         )
-    plus = tuple(_closed_loop_run(scenario, name, 1.0 + perturb) for name in names)
-    minus = tuple(_closed_loop_run(scenario, name, 1.0 - perturb) for name in names)
-    return ClosedLoopStudy(scenario, perturb, names, nominal, plus, minus)
+    return nominal
+
+
+def _on_executor(
+    scenario: Any, cases: list, workers: int | None, scheduler: str | None
+) -> tuple[list[ClosedLoopRun], ClosedLoopRun]:
+    from concic.run.executor import Executor, Task
+
+    def collect(into: dict, keys: list[str], case_of: dict) -> Any:
+        def keep(outcome: Any) -> bool:
+            if outcome.status == "ok":
+                into[outcome.key] = outcome.value
+            else:  # the run raised, timed out or lost its worker: a failed case, not a crash
+                parameter, factor = case_of[outcome.key]
+                into[outcome.key] = ClosedLoopRun(
+                    parameter, factor, outcome.status, str(outcome.value), (math.nan,) * 2
+                )
+            return not into[outcome.key].completed
+
+        return keep
+
+    first = Task("nominal", _closed_loop_run, (scenario, None, 1.0))
+    with Executor(workers, scheduler, progress=True, label="runs", warm_up=None) as executor:
+        done: dict[str, ClosedLoopRun] = {}
+        executor.run([first], collect(done, ["nominal"], {"nominal": (None, 1.0)}))
+        nominal = _check_nominal(scenario, done["nominal"])
+        keys = [f"case-{i}" for i in range(len(cases))]
+        case_of = dict(zip(keys, cases, strict=True))
+        tasks = [Task(k, _closed_loop_run, (scenario, *case_of[k])) for k in keys]
+        executor.run(tasks, collect(done, keys, case_of))
+    return [done[k] for k in keys], nominal
 
 
 def format_closed_loop_report(study: ClosedLoopStudy) -> str:

@@ -335,6 +335,10 @@ class _FrozenDict(dict):
     def __deepcopy__(self, memo: dict) -> _FrozenDict:
         return self
 
+    def __reduce__(self) -> tuple:
+        # pickle (Dask sends scenarios to workers) would refill the dict through __setitem__
+        return (_FrozenDict, (dict(self),))
+
 
 def _freeze(value: Any) -> Any:
     if isinstance(value, Mapping):

@@ -1,9 +1,12 @@
-"""``concic batch SCENARIO... [--jobs N]``: several runs in parallel, one comparison table.
+"""``concic batch SCENARIO... [--workers N]``: several runs in parallel, one comparison table.
 
 Every scenario is validated before any run starts, so a refusal writes
-nothing. Each run goes to its own process (its own run folder, recording and
-summary, exactly as ``concic run``). Ctrl-C stops every run; each still
-leaves its recording and a summary marked ``interrupted``.
+nothing. The runs go through the sweeps' Dask executor (``concic.run.executor``):
+each on a worker process of an embedded cluster (or ``--scheduler``), with its
+own run folder, recording and summary, exactly as ``concic run``. ``--time-limit``
+stops a run that takes longer (status ``timeout``) without holding up the others.
+Ctrl-C stops every run; each still leaves its recording and a summary marked
+``interrupted``, and no worker's traceback is printed.
 """
 
 from __future__ import annotations
@@ -15,9 +18,11 @@ from pathlib import Path
 from typing import Any
 
 from concic.cli.commands.common import (
+    add_executor_options,
     add_json_option,
     add_out_option,
     add_overrides_option,
+    executor_settings,
     print_json,
 )
 
@@ -29,9 +34,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Run scenarios in parallel processes; print their metrics side by side.",
     )
     p.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="scenario files")
-    p.add_argument(
-        "--jobs", type=int, default=None, metavar="N", help="parallel runs (default: cores)"
-    )
+    p.add_argument("--jobs", metavar="N", help="the same as --workers (kept for old scripts)")
+    add_executor_options(p)
     p.add_argument("--plant", metavar="P", help="override every scenario's plant")
     p.add_argument(
         "--controllers",
@@ -85,15 +89,19 @@ def run_batch(
     out: str | None = None,
     figures: bool = True,
     controllers: list[str] | None = None,
+    scheduler: str | None = None,
+    time_limit_s: float | None = None,
 ) -> list[dict[str, Any]]:
-    """Validate every run, then run them in ``jobs`` processes; summaries in input order.
+    """Validate every run, then run them on ``jobs`` Dask workers (or the cluster at
+    ``scheduler``); summaries in input order.
 
     With ``controllers``, every scenario runs once per controller (scenario-major order).
+    A run that raises, outlives ``time_limit_s`` or loses its worker for good is a summary
+    with status ``error`` or ``timeout``; Ctrl-C raises KeyboardInterrupt only when no run
+    left a summary.
     """
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
-
     from concic.core.errors import InputError
+    from concic.run.executor import Executor, Task
     from concic.run.scenario import load_scenario
 
     runs = [(p, c) for p in paths for c in (controllers or [None])]
@@ -102,36 +110,42 @@ def run_batch(
         load_scenario(path, overrides, plant=plant, controller=controller)
     if jobs is not None and jobs < 1:
         raise InputError("--jobs", "N", f"must be an integer >= 1, got {jobs}")
-    jobs = min(jobs or os.cpu_count() or 1, len(runs))
-    # spawn, not fork: a forked child would inherit rerun's and MuJoCo's threads
-    ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
-        futures = [
-            pool.submit(run_one, p, c, list(overrides), plant, out, figures) for p, c in runs
-        ]
-        results = []
-        for (path, _), fut in zip(runs, futures, strict=True):
-            try:
-                try:
-                    summary = fut.result()
-                except KeyboardInterrupt:
-                    # Ctrl-C reached the workers too: each stops, writes its summary marked
-                    # interrupted and returns it; collect them for the table
-                    for other in futures:
-                        other.cancel()
-                    summary = fut.result()
-            except Exception as err:  # a worker that died or never started
-                summary = {"scenario": path, "status": "failed", "reason": _reason(err)}
-            results.append(summary)
+    workers = None if scheduler is not None else min(jobs or os.cpu_count() or 1, len(runs))
+    tasks = [
+        Task(f"batch-{i}", run_one, (p, c, list(overrides), plant, out, figures))
+        for i, (p, c) in enumerate(runs)
+    ]
+    summaries: dict[str, dict[str, Any]] = {}
+
+    def keep(outcome: Any) -> bool:
+        path = runs[int(outcome.key.split("-")[1])][0]
+        if isinstance(outcome.value, dict):  # ok, or interrupted with its summary
+            summaries[outcome.key] = outcome.value
+        else:
+            summaries[outcome.key] = {
+                "scenario": path,
+                "status": outcome.status,
+                "reason": str(outcome.value),
+            }
+        return summaries[outcome.key].get("status") not in ("completed", "left_path")
+
+    interrupted = False
+    with Executor(workers, scheduler, time_limit_s, progress=True, label="runs") as executor:
+        try:
+            executor.run(tasks, keep)
+        except KeyboardInterrupt:
+            interrupted = True
+    if interrupted and not summaries:
+        raise KeyboardInterrupt
+    results = []
+    for task, (path, _) in zip(tasks, runs, strict=True):
+        results.append(
+            summaries.get(
+                task.key,
+                {"scenario": path, "status": "interrupted", "reason": "not started: interrupted"},
+            )
+        )
     return results
-
-
-def _reason(err: BaseException) -> str:
-    from concurrent.futures import CancelledError
-
-    if isinstance(err, CancelledError):
-        return "not started: interrupted"
-    return f"{type(err).__name__}: {err}"
 
 
 COLUMNS = (
@@ -281,9 +295,19 @@ def _controller_list(text: str | None) -> list[str] | None:
 
 
 def _run(args: argparse.Namespace) -> int:
+    settings = executor_settings(args)
+    if args.jobs is not None:
+        if args.workers is not None:
+            from concic.core.errors import InputError
+
+            raise InputError("--jobs", "N", "give --workers or --jobs, not both")
+        args.workers = args.jobs
+        settings = executor_settings(args)
     summaries = run_batch(
         args.scenarios,
-        jobs=args.jobs,
+        jobs=settings["workers"],
+        scheduler=settings["scheduler"],
+        time_limit_s=settings["time_limit_s"],
         overrides=args.overrides,
         plant=args.plant,
         out=args.out,

@@ -14,11 +14,13 @@ from pathlib import Path
 from typing import Any
 
 from concic.cli.commands.common import (
+    add_executor_options,
     add_json_option,
     add_out_option,
     add_overrides_option,
     add_speed_option,
     add_vehicle_option,
+    executor_settings,
     parse_float,
     parse_speed,
     print_json,
@@ -63,6 +65,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     add_out_option(p, "write CSV tables and PNG figures to DIR")
     add_json_option(p, "print the full result as JSON")
+    ex = p.add_argument_group("with --scenario: the runs go to the Dask executor")
+    add_executor_options(ex, time_limit=False)
     p.set_defaults(handler=_run)
 
 
@@ -73,6 +77,9 @@ def _run(args: argparse.Namespace) -> int:
         raise InputError("--set", "set", "only applies with --scenario")
     if args.parameters is not None:
         raise InputError("--parameters", "parameters", "only applies with --scenario")
+    for flag in ("workers", "scheduler"):
+        if getattr(args, flag) is not None:
+            raise InputError(f"--{flag}", flag, "only applies with --scenario")
     from concic.analysis import sensitivity
     from concic.vehicles import resolve_vehicle
 
@@ -105,8 +112,15 @@ def _run_scenario(args: argparse.Namespace) -> int:
         if getattr(args, name) is not None:
             flag = "--" + name.replace("_", "-")
             raise InputError(flag, name, "only applies with --vehicle (the scenario sets it)")
+    settings = executor_settings(args)
+    if settings["scheduler"] is None and settings["workers"] is None:
+        import os
+
+        settings["workers"] = os.cpu_count() or 1
     study = sensitivity.run_closed_loop_study(
         args.scenario,
+        workers=settings["workers"],
+        scheduler=settings["scheduler"],
         perturb=parse_float(args.perturb, "--perturb", "perturb", "(a fraction)", low=0.0),
         overrides=tuple(args.overrides),
         parameters=None if args.parameters is None else _parameter_list(args.parameters),
