@@ -662,9 +662,9 @@ def run_closed_loop_study(
     """Run ``scenario`` (a Scenario or a file) nominally and with each plant parameter scaled
     by 1 + perturb and 1 - perturb: 1 + 2 n_par runs of the runner's loop, nothing written.
 
-    With ``workers`` or ``scheduler`` the runs go to the Dask executor of
-    ``concic.run.executor`` (the nominal run first, alone: the study stops if it fails);
-    otherwise they run here, one after another."""
+    The runs go through ``concic.run.executor``, the nominal run first, alone (the study
+    stops if it fails): on Dask with ``workers`` or ``scheduler``, otherwise here, one
+    after another (a cluster's start-up costs more than ~25 analytic runs)."""
     from concic.run.scenario import Scenario, load_scenario
 
     if not (math.isfinite(perturb) and 0.0 < perturb < 1.0):
@@ -681,11 +681,7 @@ def run_closed_loop_study(
             allowed = ", ".join(CLOSED_LOOP_PARAMETERS)
             raise InputError("parameters", name, f"unknown parameter; allowed: {allowed}")
     cases = [(name, f) for f in (1.0 + perturb, 1.0 - perturb) for name in names]
-    if workers is None and scheduler is None:
-        nominal = _check_nominal(scenario, _closed_loop_run(scenario, None, 1.0))
-        runs = [_closed_loop_run(scenario, name, f) for name, f in cases]
-    else:
-        runs, nominal = _on_executor(scenario, cases, workers, scheduler)
+    runs, nominal = _on_executor(scenario, cases, workers, scheduler)
     return ClosedLoopStudy(
         scenario, perturb, names, nominal, tuple(runs[: len(names)]), tuple(runs[len(names) :])
     )
@@ -706,7 +702,7 @@ def _on_executor(
 ) -> tuple[list[ClosedLoopRun], ClosedLoopRun]:
     from concic.run.executor import Executor, Task
 
-    def collect(into: dict, keys: list[str], case_of: dict) -> Any:
+    def collect(into: dict, case_of: dict) -> Any:
         def keep(outcome: Any) -> bool:
             if outcome.status == "ok":
                 into[outcome.key] = outcome.value
@@ -720,14 +716,15 @@ def _on_executor(
         return keep
 
     first = Task("nominal", _closed_loop_run, (scenario, None, 1.0))
-    with Executor(workers, scheduler, progress=True, label="runs", warm_up=None) as executor:
+    here = workers is None and scheduler is None
+    with Executor(workers, scheduler, progress=True, in_process=here) as executor:
         done: dict[str, ClosedLoopRun] = {}
-        executor.run([first], collect(done, ["nominal"], {"nominal": (None, 1.0)}))
+        executor.run([first], collect(done, {"nominal": (None, 1.0)}))
         nominal = _check_nominal(scenario, done["nominal"])
         keys = [f"case-{i}" for i in range(len(cases))]
         case_of = dict(zip(keys, cases, strict=True))
         tasks = [Task(k, _closed_loop_run, (scenario, *case_of[k])) for k in keys]
-        executor.run(tasks, collect(done, keys, case_of))
+        executor.run(tasks, collect(done, case_of))
     return [done[k] for k in keys], nominal
 
 

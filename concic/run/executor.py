@@ -4,10 +4,13 @@
 worker processes (default: the core count); ``Executor(scheduler="tcp://host:8786")``
 submits to a running cluster instead (``dask scheduler`` on one machine, ``dask
 worker tcp://host:8786`` on each of the others, the same concic installed on
-all). ``run(tasks, on_outcome)`` hands each task's ``Outcome`` to the callback
-as it finishes, in completion order. ``warm_up`` is a task every worker runs once
-before (a short version of the first run), so one-time costs of a fresh process
-(numba kernels, caches) stay out of the runs' own times.
+all). ``Executor(in_process=True)`` runs the tasks here, one after another, with
+the same outcomes, time limit and Ctrl-C: for a few short runs, where starting a
+cluster costs more than it saves. ``run(tasks, on_outcome)`` hands each task's
+``Outcome`` to the callback as it finishes, in completion order. ``warm_up`` is a
+task every worker runs once before (a short version of the first run), so the
+one-time costs of a fresh process (numba kernels, caches) stay out of the runs'
+own times.
 
 Robustness, each a property of this module:
 
@@ -193,6 +196,7 @@ class Executor:
         progress: bool = True,
         label: str = "runs",
         warm_up: Task | None = None,
+        in_process: bool = False,
     ) -> None:
         if workers is not None and (isinstance(workers, bool) or workers < 1):
             raise InputError("workers", "workers", f"must be an integer >= 1, got {workers!r}")
@@ -206,6 +210,9 @@ class Executor:
         self.progress = progress
         self.label = label
         self.warm_up = warm_up
+        self.in_process = in_process
+        if in_process and (workers not in (None, 1) or scheduler is not None):
+            raise InputError("workers", "workers", "in_process runs in this one process")
         self.client: Any = None
         self.cluster: Any = None
         self.worker_pids: dict[str, int] = {}
@@ -219,6 +226,9 @@ class Executor:
         self.close()
 
     def start(self) -> None:
+        if self.in_process:
+            self.workers = 1
+            return
         from distributed import Client, LocalCluster
 
         if self.scheduler is not None:
@@ -257,6 +267,8 @@ class Executor:
 
     @property
     def dashboard_link(self) -> str:
+        if self.client is None:
+            return ""
         with contextlib.suppress(Exception):
             return str(self.client.dashboard_link)
         return ""
@@ -274,6 +286,8 @@ class Executor:
         a failure the progress line should count (a run that diverged is an ``ok`` task).
         Raises KeyboardInterrupt on Ctrl-C, after ``on_outcome`` got what the interrupted
         tasks returned."""
+        if self.in_process:
+            return self._run_here(list(tasks), on_outcome)
         pending = list(tasks)[::-1]  # pop() from the end keeps submission order
         total = len(pending)
         counts = dict.fromkeys(OUTCOMES, 0)
@@ -310,6 +324,22 @@ class Executor:
             self._interrupt(started, finish)
             bar.close(counts)
             raise
+        bar.close(counts)
+        return counts
+
+    def _run_here(self, tasks: list[Task], on_outcome: Callable) -> dict[str, int]:
+        """The tasks one after another in this process: same outcomes, limits and Ctrl-C."""
+        counts = dict.fromkeys(OUTCOMES, 0)
+        bar = self._bar = _ProgressLine(len(tasks), self.progress, self.label)
+        for task in tasks:
+            outcome = Outcome(task.key, *call_with_limit(task.fn, task.args, self.time_limit_s))
+            counts[outcome.status] += 1
+            if on_outcome(outcome) or outcome.status != "ok":
+                bar.failed += 1
+            bar.update(counts)
+            if outcome.status == "interrupted":
+                bar.close(counts)
+                raise KeyboardInterrupt
         bar.close(counts)
         return counts
 

@@ -65,7 +65,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     add_out_option(p, "write CSV tables and PNG figures to DIR")
     add_json_option(p, "print the full result as JSON")
-    ex = p.add_argument_group("with --scenario: the runs go to the Dask executor")
+    ex = p.add_argument_group("with --scenario: run on Dask (default: one after another here)")
     add_executor_options(ex, time_limit=False)
     p.set_defaults(handler=_run)
 
@@ -112,11 +112,9 @@ def _run_scenario(args: argparse.Namespace) -> int:
         if getattr(args, name) is not None:
             flag = "--" + name.replace("_", "-")
             raise InputError(flag, name, "only applies with --vehicle (the scenario sets it)")
+    # without --workers / --scheduler the ~25 runs go one after another in this process:
+    # on analytic plants a cluster's start-up costs more than it saves
     settings = executor_settings(args)
-    if settings["scheduler"] is None and settings["workers"] is None:
-        import os
-
-        settings["workers"] = os.cpu_count() or 1
     study = sensitivity.run_closed_loop_study(
         args.scenario,
         workers=settings["workers"],
