@@ -26,6 +26,7 @@ COMMAND_MODULES = (
     "concic.cli.commands.replay",
     "concic.cli.commands.compare",
     "concic.cli.commands.sweep",
+    "concic.cli.commands.sweep_report",
 )
 
 
