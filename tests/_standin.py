@@ -112,3 +112,20 @@ class NanController:
     def __call__(self, observation):
         steer = math.nan if observation.time_s >= self.nan_at_s - 1e-9 else 0.0
         return SteerCommand(front_steer_rad=steer, speed_mps=observation.speed_ref_mps)
+
+
+class HangingController:
+    """Steers straight, then never returns from ``hang_at_s`` on: a run that hangs (the
+    sweeps' per-run time limit must stop it)."""
+
+    hang_at_s = 0.1
+
+    def reset(self, vehicle, path):
+        pass
+
+    def __call__(self, observation):
+        import time
+
+        while observation.time_s >= self.hang_at_s - 1e-9:
+            time.sleep(0.01)
+        return SteerCommand(speed_mps=observation.speed_ref_mps)

@@ -1,0 +1,393 @@
+"""Sweeps: sweep files and sampling, the results table, the Dask executor (a failing run, a
+hung run, a killed worker, resume), the report, and the CLI's refusals."""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from concic.cli import main
+from concic.core.errors import InputError
+
+BASE = """
+name = "base"
+plant = "kinematic"
+[vehicle]
+preset = "tricycle"
+[path]
+shape = "line"
+length_m = 30.0
+[speed]
+speed_mps = 1.0
+[initial]
+offset_m = 0.1
+[controller]
+name = "proportional"
+[simulation]
+duration_s = {duration}
+physics_dt_s = 0.002
+control_dt_s = 0.02
+"""
+
+
+def write(tmp_path: Path, text: str, name: str = "sweep.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def base_file(tmp_path: Path, duration: float = 1.0) -> Path:
+    return write(tmp_path, BASE.format(duration=duration), "base.toml")
+
+
+# --- sweep files and sampling (no cluster) ------------------------------------------------
+
+
+def test_grid_is_every_combination_of_lists_and_levels(tmp_path: Path) -> None:
+    from concic.run.sweep import expand, load_sweep
+
+    base_file(tmp_path)
+    sweep = write(
+        tmp_path,
+        """
+scenario = "base.toml"
+[parameters]
+speed.speed_mps = [0.5, 1.0]
+"controller.params.k_heading" = { low = 0.2, high = 1.0, levels = 3 }
+""",
+    )
+    runs = expand(load_sweep(sweep))
+    pairs = {
+        (r.values["speed.speed_mps"], round(r.values["controller.params.k_heading"], 12))
+        for r in runs
+    }
+    assert pairs == {(v, k) for v in (0.5, 1.0) for k in (0.2, 0.6, 1.0)}
+    # each generated scenario carries its values
+    for r in runs:
+        assert r.scenario_data["speed"]["speed_mps"] == r.values["speed.speed_mps"]
+        assert r.scenario_data["controller"]["params"]["k_heading"] == pytest.approx(
+            r.values["controller.params.k_heading"]
+        )
+    assert len({r.scenario_hash for r in runs}) == 6
+
+
+def test_latin_hypercube_puts_one_sample_in_each_stratum(tmp_path: Path) -> None:
+    from concic.run.sweep import load_sweep, sample_values
+
+    base_file(tmp_path)
+    n = 16
+    sweep = write(
+        tmp_path,
+        f"""
+scenario = "base.toml"
+[parameters]
+"initial.offset_m" = {{ low = -0.2, high = 0.2 }}
+"speed.speed_mps" = {{ low = 0.5, high = 1.5 }}
+[sampling]
+method = "latin_hypercube"
+samples = {n}
+seed = 3
+""",
+    )
+    values = sample_values(load_sweep(sweep))
+    for key, (lo, hi) in (("initial.offset_m", (-0.2, 0.2)), ("speed.speed_mps", (0.5, 1.5))):
+        x = np.array([v[key] for v in values])
+        strata = np.floor((x - lo) / (hi - lo) * n).astype(int)
+        assert sorted(strata) == list(range(n))
+
+
+def test_distributions_map_the_unit_interval_by_their_inverse_cdf() -> None:
+    from scipy.stats import norm
+
+    from concic.run.sweep import Parameter
+
+    u = np.array([0.5])
+    assert Parameter("x", low=2.0, high=8.0, distribution="log_uniform").from_unit(u)[
+        0
+    ] == pytest.approx(4.0)
+    assert Parameter("x", distribution="normal", mean=3.0, std=2.0).from_unit(u)[
+        0
+    ] == pytest.approx(3.0)
+    # truncated to [mean, +inf): the median of the half-normal is mean + std z_0.75
+    half = Parameter("x", low=3.0, distribution="normal", mean=3.0, std=2.0)
+    assert half.from_unit(u)[0] == pytest.approx(3.0 + 2.0 * norm.ppf(0.75))
+    draws = half.from_unit(np.random.default_rng(0).random(2000))
+    assert min(draws) >= 3.0
+
+
+def test_sobol_design_has_n_times_d_plus_2_runs(tmp_path: Path) -> None:
+    from concic.run.sweep import load_sweep, sample_values
+
+    base_file(tmp_path)
+    sweep = write(
+        tmp_path,
+        """
+scenario = "base.toml"
+[parameters]
+"initial.offset_m" = { low = -0.2, high = 0.2 }
+"speed.speed_mps" = { low = 0.5, high = 1.5 }
+"controller.params.k_heading" = { low = 0.2, high = 1.0 }
+[sampling]
+method = "sobol"
+samples = 8
+""",
+    )
+    assert len(sample_values(load_sweep(sweep))) == 8 * (3 + 2)
+
+
+def test_relative_range_and_mass_keep_the_vehicle_valid(tmp_path: Path) -> None:
+    """``relative`` scales the preset's own value; a lighter concic3 (sprung 120 of 150 kg)
+    at 0.7 x mass would be refused with its sprung mass held, so the sweep scales it."""
+    from concic.run.sweep import expand, load_sweep
+    from concic.vehicles import resolve_vehicle
+
+    base_file(tmp_path)
+    text = (tmp_path / "base.toml").read_text().replace('"tricycle"', '"concic3"')
+    text = text.replace('name = "proportional"', 'name = "lqr_double"')
+    write(tmp_path, text, "base.toml")
+    preset = resolve_vehicle("concic3")
+    with pytest.raises(InputError, match="sprung_mass_kg"):
+        resolve_vehicle("concic3", {"mass_kg": 0.7 * preset.mass_kg})
+    sweep = write(
+        tmp_path,
+        """
+scenario = "base.toml"
+[parameters]
+"vehicle.overrides.mass_kg" = [105.0]
+"vehicle.overrides.cornering_stiffness_front_n_per_rad" = { low = 0.8, high = 1.2, levels = 2, relative = true }
+""",  # noqa: E501
+    )
+    runs = expand(load_sweep(sweep))
+    c_f = sorted(r.values["vehicle.overrides.cornering_stiffness_front_n_per_rad"] for r in runs)
+    assert c_f == pytest.approx([0.8 * preset.cornering_stiffness_front_n_per_rad, 1.2 * 3500.0])
+    overrides = runs[0].scenario_data["vehicle"]["overrides"]
+    assert overrides["sprung_mass_kg"] == pytest.approx(120.0 * 105.0 / 150.0)
+
+
+def test_scenario_hash_ignores_names_and_sees_values(tmp_path: Path) -> None:
+    from concic.run.scenario import load_scenario
+    from concic.run.sweep import scenario_hash
+
+    path = base_file(tmp_path)
+    a = load_scenario(path)
+    assert scenario_hash(a) == scenario_hash(load_scenario(path, ['name="other"']))
+    assert scenario_hash(a) != scenario_hash(load_scenario(path, ["initial.offset_m=0.2"]))
+    assert scenario_hash(a) != scenario_hash(load_scenario(path, ["seed=1"]))
+
+
+@pytest.mark.parametrize(
+    ("body", "field"),
+    [
+        ('[parameters]\n"speed.speed_mps" = [1.0, 100.0]', "run 1 (speed.speed_mps=100): speed"),
+        ('[parameters]\n"speed.speed_mps" = [1.0]\n[sampling]\nmethod = "mc"', "sampling.method"),
+        ('[parameters]\n"speed.speed_mps" = { low = 1.0 }', "parameters.speed.speed_mps"),
+        ('[parameters]\n"speed.speed_mps" = { low = 1, high = 2 }', "levels"),
+        ("[parameters]\n", "parameters"),
+        ('[parameters]\n"speed.nope" = [1.0]', "speed.nope"),
+    ],
+)
+def test_bad_sweep_is_refused_in_one_line_and_writes_nothing(
+    tmp_path: Path, capsys, body: str, field: str
+) -> None:
+    base_file(tmp_path)
+    sweep = write(tmp_path, f'scenario = "base.toml"\n{body}\n')
+    out = tmp_path / "out"
+    assert main(["sweep", str(sweep), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("concic: error: ") and str(sweep) in err
+    assert field in err
+    assert "\n" not in err
+    assert not out.exists()
+
+
+def test_unknown_base_scenario_is_refused(tmp_path: Path, capsys) -> None:
+    sweep = write(tmp_path, 'scenario = "no_such"\n[parameters]\nseed = [0]\n')
+    assert main(["sweep", str(sweep), "--out", str(tmp_path / "o")]) == 2
+    assert "scenario" in capsys.readouterr().err
+
+
+# --- the results table --------------------------------------------------------------------
+
+
+def test_partial_table_reads_whole_parts_only_and_keeps_the_last_row_of_a_hash(
+    tmp_path: Path,
+) -> None:
+    import pyarrow as pa
+
+    from concic.run import results_table as rt
+
+    schema = rt.schema({"x": pa.float64()})
+    w = rt.ResultsWriter(tmp_path, schema, flush_every_s=1e9)
+    w.add({"index": 0, "scenario_hash": "a", "status": "error", "x": 1.0})
+    w.flush()
+    w.add({"index": 1, "scenario_hash": "b", "status": "completed", "x": 2.0})
+    w.add({"index": 0, "scenario_hash": "a", "status": "completed", "x": 1.0})
+    w.flush()
+    # a writer killed mid-write leaves only its temporary file: not part of the table
+    (tmp_path / rt.TABLE_NAME / ".part-9.parquet.tmp").write_bytes(b"PAR1 half a file")
+    table = rt.read_results(tmp_path)
+    rows = {h: s for h, s in zip(*(table.column(c).to_pylist() for c in ("scenario_hash",
+            "status")), strict=True)}  # fmt: skip
+    assert rows == {"a": "completed", "b": "completed"}
+    assert table.num_rows == 2
+    rt.compact(tmp_path)
+    assert len(rt.parts(tmp_path)) == 1 and rt.read_results(tmp_path).num_rows == 2
+
+
+# --- the executor in this process ----------------------------------------------------------
+
+
+def _raises() -> None:
+    raise ValueError("bad value in a task")
+
+
+def _spins() -> None:
+    while True:
+        pass
+
+
+def test_executor_reports_errors_and_stops_a_hung_task(tmp_path: Path) -> None:
+    from concic.run.executor import Executor, Task
+
+    got = {}
+    with Executor(in_process=True, time_limit_s=0.5, progress=False) as ex:
+        counts = ex.run(
+            [Task("e", _raises), Task("h", _spins), Task("ok", math.sqrt, (4.0,))],
+            lambda o: got.setdefault(o.key, o) and None,
+        )
+    assert counts == {"ok": 1, "timeout": 1, "error": 1, "interrupted": 0}
+    assert got["ok"].value == 2.0
+    assert got["e"].value == "ValueError: bad value in a task"
+    assert "Traceback" in got["e"].detail
+    assert 0.5 <= got["h"].wall_time_s < 5.0
+
+
+# --- sweeps on a local Dask cluster --------------------------------------------------------
+
+
+def test_sweep_rows_failures_timeouts_and_resume(tmp_path: Path) -> None:
+    """Six runs on two workers: completed, raising (diverged with its reason) and hanging
+    (timeout) controllers; the rows' metrics are a direct run's; a rerun runs nothing, and a
+    longer list runs only the new values."""
+    from concic.run.results_table import read_results
+    from concic.run.runner import run_scenario
+    from concic.run.scenario import load_scenario
+    from concic.run.sweep_run import run_sweep
+
+    base_file(tmp_path, duration=1.0)
+    text = """
+scenario = "base.toml"
+[parameters]
+"controller.name" = ["proportional", "_standin:FailingController", "_standin:HangingController"]
+"initial.offset_m" = [{offsets}]
+"""
+    sweep = write(tmp_path, text.format(offsets="0.1, 0.2"))
+    out = tmp_path / "out"
+    report = run_sweep(sweep, out, workers=2, time_limit_s=6.0)
+    assert report == {
+        "runs_total": 6,
+        "runs_done": 6,
+        "runs_skipped": 0,
+        "runs_failed": 4,
+        "results": str(out / "results.parquet"),
+    }
+    rows = {r["index"]: r for r in read_results(out).to_pylist()}
+    assert sorted(rows) == list(range(6))
+    for r in rows.values():
+        name = r["controller.name"]
+        if name == "proportional":
+            assert r["status"] == "completed"
+            direct = run_scenario(
+                load_scenario(tmp_path / "base.toml", [f"initial.offset_m={r['initial.offset_m']}"])
+            )
+            assert r["rms_offset_m"] == direct.summary["rms_offset_m"]
+            assert r["max_abs_offset_m"] == direct.summary["max_abs_offset_m"]
+        elif name.endswith("FailingController"):
+            assert r["status"] == "diverged"
+            assert "controller bug for the test" in r["reason"]
+            assert r["rms_offset_m"] is None
+        else:
+            assert r["status"] == "timeout"
+            assert "6 s" in r["reason"] and r["rms_offset_m"] is None
+            assert r["wall_time_s"] >= 6.0
+    again = run_sweep(sweep, out, workers=1)
+    assert (again["runs_done"], again["runs_skipped"]) == (0, 6)
+    # the same runs plus two new ones: only those run (the old hashes are in the table)
+    sweep = write(
+        tmp_path,
+        text.format(offsets="0.1, 0.2, 0.3").replace("_standin:Hanging", "_standin:Failing"),
+    )
+    more = run_sweep(sweep, out, workers=2, time_limit_s=6.0)
+    assert more["runs_total"] == 9
+    assert more["runs_skipped"] == 4 + 0  # the hanging runs became failing ones: new hashes
+    table = read_results(out).to_pylist()
+    assert len(table) == 6 + more["runs_done"]
+
+
+def test_killed_worker_loses_only_its_runs_which_are_retried(tmp_path: Path) -> None:
+    from concic.run.results_table import read_results
+    from concic.run.sweep_run import run_sweep
+
+    base_file(tmp_path, duration=2.0)
+    sweep = write(
+        tmp_path,
+        'scenario = "base.toml"\n[parameters]\n"initial.offset_m" = '
+        "[0.02, 0.04, 0.06, 0.08, 0.1, 0.12, 0.14, 0.16]\n",
+    )
+    killed: dict[str, list] = {}
+
+    def kill_one(row: dict, executor) -> None:
+        if killed:
+            return
+        busy = {w: keys for w, keys in executor.client.processing().items() if keys}
+        if not busy:
+            return
+        address, keys = next(iter(busy.items()))
+        killed[address] = [int(k.split("-")[1]) for k in keys]
+        os.kill(executor.worker_pids[address], signal.SIGKILL)
+
+    report = run_sweep(sweep, tmp_path / "out", workers=2, on_row=kill_one)
+    assert killed, "no worker was busy when the first run finished"
+    ((address, lost),) = killed.items()
+    rows = {r["index"]: r for r in read_results(tmp_path / "out").to_pylist()}
+    assert report["runs_done"] == 8 and sorted(rows) == list(range(8))
+    assert all(r["status"] == "completed" for r in rows.values())
+    for index in lost:  # the runs in flight on the killed worker finished elsewhere
+        assert rows[index]["worker"] != address
+
+
+def test_cli_sweep_json_and_report(tmp_path: Path, capsys) -> None:
+    import json
+
+    base_file(tmp_path, duration=0.5)
+    sweep = write(
+        tmp_path,
+        """
+scenario = "base.toml"
+[parameters]
+"initial.offset_m" = { low = 0.05, high = 0.3 }
+"controller.params.k_heading" = { low = 0.4, high = 1.2 }
+[sampling]
+method = "random"
+samples = 12
+seed = 2
+""",
+    )
+    out = tmp_path / "out"
+    assert main(["sweep", str(sweep), "--out", str(out), "--workers", "2", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["runs_total"] == 12 and report["runs_done"] == 12
+    assert main(["sweep-report", str(out), "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["statuses"] == {"completed": 12}
+    for name in ("failures.png", "histograms.png", "metric_rms_offset_m.png", "indices.csv"):
+        assert (out / "report" / name).is_file()
+    # the RMS offset of a first-order loop from e_d(0) scales with e_d(0): the offset is the
+    # parameter that matters, by far, for the RMS offset
+    delta = {r["parameter"]: r["delta"] for r in rep["indices"] if r["metric"] == "rms_offset_m"}
+    assert delta["initial.offset_m"] > 2 * delta["controller.params.k_heading"]
