@@ -298,6 +298,7 @@ scenario = "base.toml"
     }
     rows = {r["index"]: r for r in read_results(out).to_pylist()}
     assert sorted(rows) == list(range(6))
+    hashes = {r["scenario_hash"] for r in rows.values()}
     for r in rows.values():
         name = r["controller.name"]
         if name == "proportional":
@@ -315,18 +316,16 @@ scenario = "base.toml"
             assert r["status"] == "timeout"
             assert "6 s" in r["reason"] and r["rms_offset_m"] is None
             assert r["wall_time_s"] >= 6.0
-    again = run_sweep(sweep, out, workers=1)
+    again = run_sweep(sweep, out)  # nothing to run: no cluster is started
     assert (again["runs_done"], again["runs_skipped"]) == (0, 6)
-    # the same runs plus two new ones: only those run (the old hashes are in the table)
-    sweep = write(
-        tmp_path,
-        text.format(offsets="0.1, 0.2, 0.3").replace("_standin:Hanging", "_standin:Failing"),
-    )
-    more = run_sweep(sweep, out, workers=2, time_limit_s=6.0)
-    assert more["runs_total"] == 9
-    assert more["runs_skipped"] == 4 + 0  # the hanging runs became failing ones: new hashes
-    table = read_results(out).to_pylist()
-    assert len(table) == 6 + more["runs_done"]
+    # a longer list (as after an interrupted sweep): only the runs not in the table run
+    sweep = write(tmp_path, text.format(offsets="0.1, 0.2, 0.3").replace(
+        ', "_standin:HangingController"', ""))  # fmt: skip
+    more = run_sweep(sweep, out, workers=2)
+    assert (more["runs_total"], more["runs_skipped"], more["runs_done"]) == (6, 4, 2)
+    rows = read_results(out).to_pylist()
+    assert len(rows) == 8
+    assert {r["initial.offset_m"] for r in rows if r["scenario_hash"] not in hashes} == {0.3}
 
 
 def test_killed_worker_loses_only_its_runs_which_are_retried(tmp_path: Path) -> None:
@@ -364,7 +363,7 @@ def test_killed_worker_loses_only_its_runs_which_are_retried(tmp_path: Path) -> 
 def test_cli_sweep_json_and_report(tmp_path: Path, capsys) -> None:
     import json
 
-    base_file(tmp_path, duration=0.5)
+    base_file(tmp_path, duration=0.4)
     sweep = write(
         tmp_path,
         """
@@ -374,20 +373,21 @@ scenario = "base.toml"
 "controller.params.k_heading" = { low = 0.4, high = 1.2 }
 [sampling]
 method = "random"
-samples = 12
+samples = 24
 seed = 2
 """,
     )
     out = tmp_path / "out"
     assert main(["sweep", str(sweep), "--out", str(out), "--workers", "2", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
-    assert report["runs_total"] == 12 and report["runs_done"] == 12
+    assert report["runs_total"] == 24 and report["runs_done"] == 24
     assert main(["sweep-report", str(out), "--json"]) == 0
     rep = json.loads(capsys.readouterr().out)
-    assert rep["statuses"] == {"completed": 12}
+    assert rep["statuses"] == {"completed": 24}
     for name in ("failures.png", "histograms.png", "metric_rms_offset_m.png", "indices.csv"):
         assert (out / "report" / name).is_file()
-    # the RMS offset of a first-order loop from e_d(0) scales with e_d(0): the offset is the
-    # parameter that matters, by far, for the RMS offset
-    delta = {r["parameter"]: r["delta"] for r in rep["indices"] if r["metric"] == "rms_offset_m"}
-    assert delta["initial.offset_m"] > 2 * delta["controller.params.k_heading"]
+    # the loop is linear in the errors, so the RMS offset is proportional to e_d(0) (x6 over
+    # its range) while k_heading only reshapes the decay: e_d(0) carries most of the variance
+    s1 = {r["parameter"]: r["S1"] for r in rep["indices"] if r["metric"] == "rms_offset_m"}
+    assert s1["initial.offset_m"] > 0.6
+    assert s1["initial.offset_m"] > s1["controller.params.k_heading"] + 0.4

@@ -11,9 +11,9 @@ finished or partial sweep) and writes to ``DIR/report/``:
 - ``indices.csv``: global sensitivity indices of each metric to each parameter
   (SALib). ``sobol`` sampling (Saltelli's design) gives Sobol first-order S1
   and total-order ST, computed only when every run of the design has the metric;
-  ``random`` and ``latin_hypercube`` give the moment-independent delta and a
-  first-order S1 (SALib's delta method, which takes any sample). A grid gets no
-  indices (its figures say it all).
+  ``random`` and ``latin_hypercube`` give first-order S1 by RBD-FAST (SALib's
+  ``rbd_fast``, which takes any sample). A grid gets no indices (its figures say
+  it all). Failed runs have no metric and are left out (Sobol: no indices then).
 
 These are global measures over the swept ranges; the thesis's sensitivity
 (chapter 6, ``concic sensitivity``) is local: derivatives at the nominal point.
@@ -150,7 +150,7 @@ def sensitivity_indices(
         if method == "sobol":
             out += _sobol(problem, cols["index"], y, int(meta["runs_total"]), m, notes)
         else:
-            out += _delta(problem, x, y, m, notes, int(meta.get("seed") or 0))
+            out += _rbd_fast(problem, x, y, m, notes, int(meta.get("seed") or 0))
     return out
 
 
@@ -180,24 +180,24 @@ def _sobol(problem: dict, index: np.ndarray, y: np.ndarray, total: int, metric: 
     ]
 
 
-def _delta(problem: dict, x: np.ndarray, y: np.ndarray, metric: str, notes, seed: int):
-    from SALib.analyze import delta
+def _rbd_fast(problem: dict, x: np.ndarray, y: np.ndarray, metric: str, notes, seed: int):
+    from SALib.analyze import rbd_fast
 
     ok = np.isfinite(y)
-    if int(np.sum(ok)) < 10:
+    n = int(np.sum(ok))
+    if n < 10:
         notes.append(f"{metric}: fewer than 10 runs with a value, no indices")
         return []
     if np.ptp(y[ok]) == 0.0:
         notes.append(f"{metric}: the same in every run, no indices")
         return []
-    res = delta.analyze(problem, x[ok], y[ok], num_resamples=20, seed=seed)
+    harmonics = 10 if n >= 64 else 4  # RBD-FAST needs well over 2 M samples
+    res = rbd_fast.analyze(problem, x[ok], y[ok], M=harmonics, num_resamples=20, seed=seed)
     return [
         {
             "metric": metric,
             "parameter": name,
-            "method": "delta",
-            "delta": float(res["delta"][j]),
-            "delta_conf": float(res["delta_conf"][j]),
+            "method": "rbd_fast",
             "S1": float(res["S1"][j]),
             "S1_conf": float(res["S1_conf"][j]),
         }
@@ -327,7 +327,6 @@ def _indices_csv(indices: list[dict[str, Any]], folder: Path) -> Path:
     import csv
 
     columns = ["metric", "parameter", "method", "S1", "S1_conf", "ST", "ST_conf"]
-    columns += ["delta", "delta_conf"]
     path = folder / "indices.csv"
     with path.open("w", newline="") as fh:
         w = csv.DictWriter(fh, columns)
@@ -349,13 +348,13 @@ def format_report(report: SweepReport) -> str:
             lines.append(f"  {m:<28}{cells}")
     if report.indices:
         first = report.indices[0]["method"]
-        head = "S1, ST (Sobol)" if first == "sobol" else "delta, S1 (SALib delta)"
+        head = "S1, ST (Sobol)" if first == "sobol" else "S1 (RBD-FAST)"
         lines.append(f"  global sensitivity, {head}:")
         for row in report.indices:
             if row["method"] == "sobol":
                 cell = f"S1 {row['S1']:6.3f}  ST {row['ST']:6.3f}"
             else:
-                cell = f"delta {row['delta']:6.3f}  S1 {row['S1']:6.3f}"
+                cell = f"S1 {row['S1']:6.3f} +- {row['S1_conf']:.3f}"
             lines.append(f"    {row['metric']:<28}{row['parameter']:<48}{cell}")
     lines += [f"  note: {n}" for n in report.notes]
     return "\n".join(lines)
