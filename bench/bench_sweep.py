@@ -81,7 +81,7 @@ def main() -> dict:
         folder = Path(tmp)
         sweep = _sweep(folder, 40, 1)
         t1, own1, n1 = _timed(sweep, folder / "w1", 1)
-        t2, own2, n2 = _timed(sweep, folder / "w2", 2)
+        t2, own2, _ = _timed(sweep, folder / "w2", 2)
         results.update(
             runs=n1,
             elapsed_1_worker_s=round(t1, 2),
