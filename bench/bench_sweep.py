@@ -8,11 +8,17 @@ on the nonlinear2 plant, 4 s simulated, 40 initial offsets):
 * ``overhead``: with 1 worker, elapsed time over the sum of the runs' own wall times
   (measured inside the worker around the run), minus 1: what submitting, collecting and
   appending rows to the Parquet table add. Goal <= 0.05.
-* ``big_sweep_s``: a 1000-run sweep of the same runs (25 offsets x 40 gains) on 2 workers,
-  end to end from the command's start (validation, cluster start, runs, table): stated,
-  not a ratio. ``BENCH_SWEEP_BIG=0`` skips it.
+* ``utilization_2_workers``: with 2 workers, the sum of the runs' own wall times over
+  2 x elapsed: how busy the executor keeps both workers. Unlike the speed-up it does not
+  depend on how much CPU the machine has to spare for a second worker (on a shared
+  machine at a load of 20 on 2 cores, a second worker adds no CPU and the speed-up says
+  nothing about the executor).
+* ``big_sweep_s``: a 1000-run sweep (25 offsets x 40 gains, 1 s simulated each) on 2
+  workers, end to end from the command's start (validation, cluster start, runs, table):
+  stated, not a ratio. ``BENCH_SWEEP_BIG=0`` skips it.
 
-The machine is shared: the ratios are of one paired measurement each, taken back to back.
+The machine is shared: the ratios are of one paired measurement each, taken back to back;
+the load average is reported with them.
 """
 
 from __future__ import annotations
@@ -45,8 +51,10 @@ control_dt_s = 0.01
 """
 
 
-def _sweep(folder: Path, offsets: int, gains: int) -> Path:
-    (folder / "base.toml").write_text(BASE)
+def _sweep(folder: Path, offsets: int, gains: int, duration_s: float = 4.0) -> Path:
+    (folder / "base.toml").write_text(
+        BASE.replace("duration_s = 4.0", f"duration_s = {duration_s}")
+    )
     off = ", ".join(f"{0.01 + 0.3 * i / offsets:.5f}" for i in range(offsets))
     body = f'scenario = "base.toml"\n[parameters]\n"initial.offset_m" = [{off}]\n'
     if gains > 1:
@@ -90,16 +98,19 @@ def main() -> dict:
             runs_own_time_2_workers_s=round(own2, 2),
             speedup_2_vs_1=round(t1 / t2, 3),
             overhead=round(t1 / own1 - 1.0, 4),
+            utilization_2_workers=round(own2 / (2 * t2), 3),
+            load_average=os.getloadavg()[0],
         )
         print(
             f"  40 runs: 1 worker {t1:.1f} s (runs' own {own1:.1f} s, overhead "
             f"{100 * (t1 / own1 - 1):.1f} %), 2 workers {t2:.1f} s: speed-up {t1 / t2:.2f}x "
-            "(goals >= 1.8x, <= 5 %)"
+            f"(goals >= 1.8x, <= 5 %); 2-worker utilization {own2 / (2 * t2):.2f}, "
+            f"load average {os.getloadavg()[0]:.1f}"
         )
         if os.environ.get("BENCH_SWEEP_BIG", "1") != "0":
             from concic.run.sweep_run import run_sweep
 
-            big = _sweep(folder, 25, 40)
+            big = _sweep(folder, 25, 40, duration_s=1.0)
             t0 = time.perf_counter()
             report = run_sweep(big, folder / "big", workers=2)
             elapsed = time.perf_counter() - t0

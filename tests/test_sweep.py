@@ -391,3 +391,58 @@ seed = 2
     s1 = {r["parameter"]: r["S1"] for r in rep["indices"] if r["metric"] == "rms_offset_m"}
     assert s1["initial.offset_m"] > 0.6
     assert s1["initial.offset_m"] > s1["controller.params.k_heading"] + 0.4
+
+
+def test_ctrl_c_stops_the_sweep_cleanly_and_keeps_the_rows(tmp_path: Path) -> None:
+    """SIGINT to the whole process group, as a terminal's Ctrl-C: exit 130, no traceback
+    (the workers ignore it, the client stops them), and the rows written stay readable."""
+    import subprocess
+    import sys
+    import time
+
+    from concic.run import results_table
+
+    base_file(tmp_path, duration=3.0)
+    offsets = ", ".join(f"{0.01 * i:.2f}" for i in range(1, 21))
+    sweep = write(
+        tmp_path, f'scenario = "base.toml"\n[parameters]\n"initial.offset_m" = [{offsets}]\n'
+    )
+    out = tmp_path / "out"
+    argv = [sys.executable, "-m", "concic", "sweep", str(sweep), "--out", str(out)]
+    proc = subprocess.Popen(
+        [*argv, "--workers", "2"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+        # a non-interactive shell may have left SIGINT ignored for its children
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+    deadline = time.monotonic() + 240
+    while not results_table.parts(out) and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.2)
+    assert proc.poll() is None, "the sweep ended before it could be interrupted"
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
+    assert "interrupted" in err
+    rows = results_table.read_results(out).to_pylist()
+    assert 1 <= len(rows) < 20
+    assert all(r["status"] == "completed" for r in rows)
+
+
+def test_shipped_sweeps_load_and_generate_valid_scenarios() -> None:
+    from concic.core.resources import scenarios_dir
+    from concic.run.sweep import expand, load_sweep, sample_values
+
+    folder = scenarios_dir() / "sweeps"
+    grid = expand(load_sweep(folder / "fig7_7_speed_gain.toml"))
+    assert len(grid) == 16 and all(r.scenario_data["plant"] == "nonlinear3" for r in grid)
+    mc = load_sweep(folder / "concic3_monte_carlo.toml")
+    values = sample_values(mc)
+    assert len(values) == 64
+    mass = np.array([v["vehicle.overrides.mass_kg"] for v in values])
+    assert mass.min() >= 0.8 and mass.max() <= 1.2  # factors, before relative scaling
+    wind = np.array([v["disturbances.side_wind_n"] for v in values])
+    assert np.all(np.abs(wind) <= 30.0)

@@ -274,7 +274,13 @@ class Executor:
         return ""
 
     def threads(self) -> int:
-        return max(1, sum(self.client.nthreads().values()))
+        """The cluster's worker threads, asked of the scheduler at most once a second."""
+        now = time.monotonic()
+        cached = getattr(self, "_threads", None)
+        if cached is None or now - cached[1] > 1.0:
+            cached = (max(1, sum(self.client.nthreads().values())), now)
+            self._threads = cached
+        return cached[0]
 
     # running
     def run(
