@@ -446,3 +446,21 @@ def test_shipped_sweeps_load_and_generate_valid_scenarios() -> None:
     assert mass.min() >= 0.8 and mass.max() <= 1.2  # factors, before relative scaling
     wind = np.array([v["disturbances.side_wind_n"] for v in values])
     assert np.all(np.abs(wind) <= 30.0)
+
+
+def test_batch_time_limit_stops_a_hung_run_without_blocking_the_others(
+    tmp_path: Path, capsys
+) -> None:
+    import json
+
+    good = base_file(tmp_path, duration=0.5)
+    hung = write(
+        tmp_path,
+        good.read_text().replace('"proportional"', '"_standin:HangingController"'),
+        "hung.toml",
+    )
+    argv = ["batch", str(hung), str(good), "--workers", "2", "--time-limit", "5", "--json"]
+    assert main([*argv, "--out", str(tmp_path / "out"), "--no-figures"]) == 3
+    summaries = json.loads(capsys.readouterr().out)
+    assert [s["status"] for s in summaries] == ["timeout", "completed"]
+    assert "wall-time limit of 5 s" in summaries[0]["reason"]

@@ -131,6 +131,9 @@ def run_batch(
 
     interrupted = False
     with Executor(workers, scheduler, time_limit_s, progress=True, label="runs") as executor:
+        where = scheduler or f"{executor.workers} local workers"
+        print(f"concic batch: {len(tasks)} runs on {where}; dashboard {executor.dashboard_link}",
+              file=sys.stderr)  # fmt: skip
         try:
             executor.run(tasks, keep)
         except KeyboardInterrupt:
