@@ -26,7 +26,8 @@ ROOT = Path(__file__).resolve().parents[1]
 SPEED_LOOP_BANDWIDTH_RADPS = (
     inspect.signature(AnalyticPlant.__init__).parameters["speed_loop_bandwidth_radps"].default
 )
-SHIPPED = sorted((ROOT / "scenarios").rglob("*.toml"))
+# scenarios/sweeps/ holds sweep files, not scenarios (tests/test_sweep.py checks them)
+SHIPPED = sorted(p for p in (ROOT / "scenarios").rglob("*.toml") if p.parent.name != "sweeps")
 
 BASE = {
     "name": "base",
