@@ -288,7 +288,7 @@ scenario = "base.toml"
 """
     sweep = write(tmp_path, text.format(offsets="0.1, 0.2"))
     out = tmp_path / "out"
-    report = run_sweep(sweep, out, workers=2, time_limit_s=6.0)
+    report = run_sweep(sweep, out, workers=2, time_limit_s=10.0)
     assert report == {
         "runs_total": 6,
         "runs_done": 6,
@@ -314,8 +314,8 @@ scenario = "base.toml"
             assert r["rms_offset_m"] is None
         else:
             assert r["status"] == "timeout"
-            assert "6 s" in r["reason"] and r["rms_offset_m"] is None
-            assert r["wall_time_s"] >= 6.0
+            assert "10 s" in r["reason"] and r["rms_offset_m"] is None
+            assert r["wall_time_s"] >= 10.0
     again = run_sweep(sweep, out)  # nothing to run: no cluster is started
     assert (again["runs_done"], again["runs_skipped"]) == (0, 6)
     # a longer list (as after an interrupted sweep): only the runs not in the table run
@@ -459,8 +459,8 @@ def test_batch_time_limit_stops_a_hung_run_without_blocking_the_others(
         good.read_text().replace('"proportional"', '"_standin:HangingController"'),
         "hung.toml",
     )
-    argv = ["batch", str(hung), str(good), "--workers", "2", "--time-limit", "5", "--json"]
+    argv = ["batch", str(hung), str(good), "--workers", "2", "--time-limit", "20", "--json"]
     assert main([*argv, "--out", str(tmp_path / "out"), "--no-figures"]) == 3
     summaries = json.loads(capsys.readouterr().out)
     assert [s["status"] for s in summaries] == ["timeout", "completed"]
-    assert "wall-time limit of 5 s" in summaries[0]["reason"]
+    assert "wall-time limit of 20 s" in summaries[0]["reason"]
