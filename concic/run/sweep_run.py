@@ -116,7 +116,8 @@ def run_sweep(
     ``runs_skipped``, ``runs_failed`` and ``results`` (the table's path).
 
     ``on_start(executor)`` (the dashboard is up) and ``on_row(row, executor)`` are hooks
-    for the CLI and tests. Ctrl-C raises KeyboardInterrupt once the finished rows are
+    for the CLI and tests. The local cluster's workers are spawned processes: a script that
+    calls this must do so under ``if __name__ == "__main__":`` (a notebook need not). Ctrl-C raises KeyboardInterrupt once the finished rows are
     written (rerunning resumes).
     """
     if not isinstance(sweep, Sweep):
