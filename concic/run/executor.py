@@ -40,6 +40,7 @@ import sys
 import threading
 import time
 import traceback
+import warnings
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
@@ -240,7 +241,9 @@ class Executor:
                 ) from None
         else:
             dashboard = ":8787" if _free_port(8787) else ":0"
-            with _sigint_ignored():
+            with _sigint_ignored(), warnings.catch_warnings():
+                # another cluster took 8787 since the check: the dashboard moves, as printed
+                warnings.filterwarnings("ignore", "Port 8787 is already in use")
                 self.cluster = LocalCluster(
                     n_workers=self.workers,
                     threads_per_worker=1,

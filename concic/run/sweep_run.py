@@ -117,8 +117,8 @@ def run_sweep(
 
     ``on_start(executor)`` (the dashboard is up) and ``on_row(row, executor)`` are hooks
     for the CLI and tests. The local cluster's workers are spawned processes: a script that
-    calls this must do so under ``if __name__ == "__main__":`` (a notebook need not). Ctrl-C raises KeyboardInterrupt once the finished rows are
-    written (rerunning resumes).
+    calls this must do so under ``if __name__ == "__main__":`` (a notebook need not).
+    Ctrl-C raises KeyboardInterrupt once the finished rows are written (rerunning resumes).
     """
     if not isinstance(sweep, Sweep):
         sweep = load_sweep(sweep, overrides)
