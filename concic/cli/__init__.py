@@ -32,6 +32,8 @@ COMMAND_MODULES = (
     "concic.cli.commands.validate",
     "concic.cli.commands.schema",
     "concic.cli.commands.controllers",
+    "concic.cli.commands.sweep",
+    "concic.cli.commands.sweep_report",
 )
 
 
