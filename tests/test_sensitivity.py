@@ -384,8 +384,11 @@ def test_closed_loop_changes_match_the_linearised_kinematic_loop(tmp_path):
             want = metrics(v.replace(**{field: getattr(v, field) * factor})) / nominal - 1
             got = study.relative_change("rms_offset_m")[j, s]
             assert got == pytest.approx(want[0], abs=0.01 * abs(want[0]) + 2e-5), (p, factor)
-    # the run starts at its largest offset and the loop is well damped: max |e| = e(0)
+    # the run starts at its largest offset and the loop is well damped: max |e| = e(0), so
+    # that metric ranks nothing (issue 10: its ranking was the initial offset's)
     assert study.nominal.metrics[1] == pytest.approx(e0, rel=1e-9)
+    assert study.ranking()["max_abs_offset_m"] == []
+    assert "initial offset" in study.unranked()["max_abs_offset_m"]
 
 
 def test_cli_scenario_json_and_files(tmp_path, capsys):
@@ -488,13 +491,15 @@ def test_closed_loop_runs_that_fail_or_are_refused(tmp_path):
     assert study.nominal.completed and study.nominal.metrics[1] < limit
     assert study.nominal.metrics == pytest.approx(free.nominal.metrics, rel=1e-12)
     assert plus["a"].status == "left_path"
-    assert minus["M"].status == "invalid" and "sprung_mass_kg" in minus["M"].reason
+    # issue 10: -25 % mass scales the sprung mass with it, so the case runs (it was refused
+    # as M_s > M); the kinematic plant knows no mass, so nothing changes
+    assert minus["M"].status == "completed"
     effect = dict(zip(study.parameters, study.effect("max_abs_offset_m"), strict=True))
     assert math.isinf(effect["a"]) and math.isfinite(effect["tau"])
-    assert effect["M"] == pytest.approx(0.0, abs=1e-9)  # kinematic: the + side alone, no change
+    assert effect["M"] == pytest.approx(0.0, abs=1e-9)  # kinematic: no change on either side
     assert study.ranking()["max_abs_offset_m"][0] == "a"
     data = json.loads(json.dumps(study.to_dict(), allow_nan=False))
-    assert data["parameters"]["M"]["minus"]["status"] == "invalid"
+    assert data["parameters"]["M"]["minus"]["status"] == "completed"
     assert data["parameters"]["a"]["max_abs_offset_m"]["relative_change_plus"] is None
 
 

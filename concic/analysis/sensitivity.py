@@ -573,12 +573,35 @@ class ClosedLoopStudy:
         return out
 
     def ranking(self) -> dict[str, list[str]]:
-        """Parameters by decreasing effect on each metric: failed runs first, untested last."""
+        """Parameters by decreasing effect on each metric: failed runs first, untested last.
+
+        A metric the initial offset sets in every completed run (max |e_d| = |e_d(0)| of a
+        well-damped loop started off the path) ranks nothing: it is empty, and
+        ``unranked()`` says why.
+        """
         out = {}
+        unranked = self.unranked()
         for metric in CLOSED_LOOP_METRICS:
+            if metric in unranked:
+                out[metric] = []
+                continue
             key = np.nan_to_num(self.effect(metric), nan=-1.0, posinf=np.inf)
             out[metric] = [self.parameters[j] for j in np.argsort(-key, kind="stable")]
         return out
+
+    def unranked(self) -> dict[str, str]:
+        """Metrics no parameter can move, with the reason."""
+        e0 = abs(self.scenario.initial.offset_m)
+        if e0 == 0.0:
+            return {}
+        k = CLOSED_LOOP_METRICS.index("max_abs_offset_m")
+        runs = [r for r in (self.nominal, *self.plus, *self.minus) if r.completed]
+        if runs and all(abs(r.metrics[k] - e0) <= 1e-9 * e0 for r in runs):
+            return {
+                "max_abs_offset_m": f"equals the initial offset {e0:g} m in every run: "
+                "set by the start, not by any parameter"
+            }
+        return {}
 
     def to_dict(self) -> dict[str, Any]:
         sc = self.scenario
@@ -623,6 +646,7 @@ class ClosedLoopStudy:
             "nominal": run_dict(self.nominal),
             "parameters": params,
             "ranking": self.ranking(),
+            "unranked": self.unranked(),
         }
 
 
@@ -639,7 +663,12 @@ def _closed_loop_run(scenario: Any, parameter: str | None, factor: float) -> Clo
         # A perturbed vehicle the parameter checks or the plant builder refuse (M_s >= M, say)
         # is reported for that parameter; the study goes on with the others.
         try:
-            vehicle = vehicle.replace(**{field: getattr(vehicle, field) * factor})
+            changes = {field: getattr(vehicle, field) * factor}
+            if field == "mass_kg":
+                # the whole vehicle is heavier or lighter: the sprung mass keeps its share
+                # (held fixed, a 20 % lighter CONCIC III had M_s > M and was refused)
+                changes["sprung_mass_kg"] = vehicle.sprung_mass_kg * factor
+            vehicle = vehicle.replace(**changes)
             plant = make_plant(scenario.plant, vehicle, scenario.simulation.physics_dt_s, **options)
         except InputError as err:
             return ClosedLoopRun(parameter, factor, "invalid", str(err), (math.nan,) * 2)
