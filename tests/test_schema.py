@@ -129,7 +129,8 @@ def test_schema_command_prints_json_schema(capsys):
 
 def test_shipped_scenarios_fit_the_scenario_schema_and_mutations_do_not():
     model = scenario_model()
-    files = sorted((ROOT / "scenarios").rglob("*.toml"))
+    # scenarios/sweeps/ holds sweep files (concic sweep), not scenarios
+    files = sorted(f for f in (ROOT / "scenarios").rglob("*.toml") if "sweeps" not in f.parts)
     assert files
     for f in files:
         model.model_validate(tomllib.loads(f.read_text()))

@@ -271,7 +271,7 @@ def test_executor_reports_errors_and_stops_a_hung_task(tmp_path: Path) -> None:
 
 
 def test_sweep_rows_failures_timeouts_and_resume(tmp_path: Path) -> None:
-    """Six runs on two workers: completed, raising (diverged with its reason) and hanging
+    """Six runs on two workers: completed, raising (error with its reason) and hanging
     (timeout) controllers; the rows' metrics are a direct run's; a rerun runs nothing, and a
     longer list runs only the new values."""
     from concic.run.results_table import read_results
@@ -279,7 +279,8 @@ def test_sweep_rows_failures_timeouts_and_resume(tmp_path: Path) -> None:
     from concic.run.scenario import load_scenario
     from concic.run.sweep_run import run_sweep
 
-    base_file(tmp_path, duration=1.0)
+    # 1.5 s: the failing controller raises at t = 1 s, a control step the run must reach
+    base_file(tmp_path, duration=1.5)
     text = """
 scenario = "base.toml"
 [parameters]
@@ -309,7 +310,7 @@ scenario = "base.toml"
             assert r["rms_offset_m"] == direct.summary["rms_offset_m"]
             assert r["max_abs_offset_m"] == direct.summary["max_abs_offset_m"]
         elif name.endswith("FailingController"):
-            assert r["status"] == "diverged"
+            assert r["status"] == "error"  # an exception is an error, not a divergence
             assert "controller bug for the test" in r["reason"]
             assert r["rms_offset_m"] is None
         else:
