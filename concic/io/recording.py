@@ -40,6 +40,8 @@ from pathlib import Path
 
 import numpy as np
 
+from concic.io.rrd_file import open_reader, readable_rrd
+
 TIMELINE = "sim_time"
 SERIES_ROOT = "series"
 
@@ -404,6 +406,12 @@ class RunRecorder:
             pos = np.broadcast_to([wheel.x_m, wheel.y_m, wheel.radius_m], (len(t), 3))
             transform(f"world/vehicle/wheels/{wheel.name}", pos, _quat_z(angle))
 
+    def sync(self) -> None:
+        """Wait until everything sent so far is in the file (rerun encodes and writes in its
+        own threads), so a killed process leaves it readable."""
+        if not self._closed:
+            self.rec.flush(timeout_sec=10.0)
+
     def close(self) -> None:
         if self._closed:
             return
@@ -456,15 +464,21 @@ def read_series(rrd_path: str | Path) -> dict[str, tuple[np.ndarray, np.ndarray]
 
     Read through rerun's own chunk API (``rerun.chunk.RrdReader``): what the
     file holds, not what the writer meant to write. An entity's rows are split
-    into channels by its static ``SeriesLines`` names.
+    into channels by its static ``SeriesLines`` names. A recording cut short
+    (killed writer, full disk) reads back up to its last whole message
+    (``concic.io.rrd_file``).
     """
+    with readable_rrd(rrd_path) as path:
+        return _read_series(path)
+
+
+def _read_series(rrd_path: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     import pyarrow as pa
-    from rerun.chunk import RrdReader
 
     names: dict[str, list[str]] = {}
     parts: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
     prefix = f"/{SERIES_ROOT}/"
-    for chunk in RrdReader(str(rrd_path)).stream():
+    for chunk in open_reader(rrd_path).stream():
         entity = chunk.entity_path
         if not entity.startswith(prefix):
             continue
@@ -500,9 +514,12 @@ def read_series(rrd_path: str | Path) -> dict[str, tuple[np.ndarray, np.ndarray]
 
 def read_static_text(rrd_path: str | Path, entity: str) -> str | None:
     """The text of a static ``TextDocument`` (e.g. ``meta/scenario``), or None."""
-    from rerun.chunk import RrdReader
+    with readable_rrd(rrd_path) as path:
+        return _read_static_text(path, entity)
 
-    for chunk in RrdReader(str(rrd_path)).stream():
+
+def _read_static_text(rrd_path: Path, entity: str) -> str | None:
+    for chunk in open_reader(rrd_path).stream():
         if chunk.entity_path != f"/{entity.strip('/')}":
             continue
         batch = chunk.to_record_batch()

@@ -22,6 +22,7 @@ import numpy as np
 
 from concic.core.errors import InputError
 from concic.io.recording import SERIES_ROOT, TIMELINE, read_series, read_static_text
+from concic.io.rrd_file import open_reader, readable_rrd, rrd_extent
 
 TABLE_FORMATS = (".csv", ".parquet")
 
@@ -94,6 +95,7 @@ class RecordingSummary:
     channels: dict[str, list[str]]
     provenance: dict | None
     run_summary: dict | None
+    whole_bytes: int | None = None  # set when the file ends inside a message
 
     @property
     def time_range_s(self) -> tuple[float, float] | None:
@@ -108,13 +110,15 @@ class RecordingSummary:
 def describe(rrd: str | Path) -> RecordingSummary:
     """What a recording holds: entities with their rows and time span, static data."""
     import pyarrow as pa
-    from rerun.chunk import RrdReader
 
     rrd = Path(rrd)
+    extent = rrd_extent(rrd)
     temporal: dict[str, EntitySummary] = {}
     static: dict[str, set[str]] = {}
     channels: dict[str, list[str]] = {}
-    for chunk in RrdReader(str(rrd)).stream():
+    with readable_rrd(rrd) as readable:
+        chunks = list(open_reader(readable).stream())
+    for chunk in chunks:
         entity = chunk.entity_path
         if entity.startswith("/__"):
             continue  # rerun's own recording properties
@@ -159,12 +163,18 @@ def describe(rrd: str | Path) -> RecordingSummary:
         channels=channels,
         provenance=provenance,
         run_summary=run_summary,
+        whole_bytes=extent.whole_bytes if extent.truncated else None,
     )
 
 
 def format_summary(desc: RecordingSummary) -> str:
     """A short text account of a recording, grouped by top-level entity."""
     lines = [f"{desc.path} ({desc.size_bytes / 1e6:.2f} MB)"]
+    if desc.whole_bytes is not None:
+        lines.append(
+            f"  truncated: the writer stopped mid-message; read the first "
+            f"{desc.whole_bytes / 1e6:.2f} MB of whole messages"
+        )
     if desc.provenance:
         p = desc.provenance
         lines.append(

@@ -43,6 +43,9 @@ from concic.run.series import series_columns
 # fewer, larger blocks are cheaper; Ctrl-C and failures still flush everything, only a hard
 # kill loses up to this much of the recording
 FLUSH_EVERY_S = 15.0
+# wall seconds between flushes too: a slow run (a stiff plant, a live viewer, a loaded
+# machine) killed after minutes of wall time keeps all but its last few seconds
+FLUSH_WALL_S = 3.0
 
 
 # --- the loop ---------------------------------------------------------------------------
@@ -219,7 +222,7 @@ def simulate(
     diffdrive = vehicle.layout is Layout.DIFFDRIVE
     buf = _RunBuffers(n_ctrl, n_sub, names, plant.physics_dt_s, diffdrive)
     sent = [0, 0]  # rows and control instants already sent to the recorder
-    last_flush = [0.0]
+    last_flush = [0.0, time.perf_counter()]  # simulated and wall time of the last flush
     bar = _Progress(sim.duration_s, progress)
 
     def flush() -> None:
@@ -270,9 +273,14 @@ def simulate(
         t_end = buf.time[r1 - 1]
         if on_control_step is not None:
             on_control_step(t_end)
-        if t_end - last_flush[0] >= FLUSH_EVERY_S:
+        if recorder is not None and (
+            t_end - last_flush[0] >= FLUSH_EVERY_S
+            or time.perf_counter() - last_flush[1] >= FLUSH_WALL_S
+        ):
+            # rerun's batcher and file writer threads put it on disk within a fraction of a
+            # second; no blocking flush here, where a Ctrl-C could land inside rerun
             flush()
-            last_flush[0] = t_end
+            last_flush[0], last_flush[1] = t_end, time.perf_counter()
         bar.update(t_end)
 
     hooks = closed_loop.Hooks(
