@@ -266,7 +266,7 @@ def test_replay_web_serves_on_localhost(recorded_run: Path, monkeypatch, capsys)
         seen["cmd"] = cmd
         return 0
 
-    monkeypatch.setattr("subprocess.call", fake_call)
+    monkeypatch.setattr("concic.cli.child.run_owned", fake_call)
     assert main(["replay", str(recorded_run), "--web", "--port", "9123"]) == 0
     cmd = seen["cmd"]
     assert "--web-viewer" in cmd and cmd[cmd.index("--bind") + 1] == "127.0.0.1"

@@ -50,7 +50,17 @@ def has_display() -> bool:
 
 
 def rerun_executable() -> str:
-    """The ``rerun`` viewer binary shipped with rerun-sdk, next to this interpreter first."""
+    """The ``rerun`` viewer binary shipped with rerun-sdk (``rerun_cli``'s native binary, not
+    the ``rerun`` script beside the interpreter: that wrapper runs the binary as its own
+    child, which a signal to the wrapper does not stop)."""
+    try:
+        import rerun_cli
+
+        native = Path(rerun_cli.__file__).with_name("rerun" + (".exe" if os.name == "nt" else ""))
+        if native.is_file():
+            return str(native)
+    except ImportError:
+        pass
     beside = Path(sys.executable).with_name("rerun")
     if beside.is_file():
         return str(beside)

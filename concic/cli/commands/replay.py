@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import subprocess
 from typing import Any
 
 
@@ -102,17 +101,21 @@ def _replay(args: argparse.Namespace, rrd: Any) -> int:
                 "machine with a display and run `rerun run.rrd`"
             )
         return 0
-    if not args.web:
-        cmd = replay.viewer_command(rrd, web=False)
-    else:
-        web_port = free_port() if args.port is None else checked_port(args.port)
-        grpc_port = free_port(avoid=web_port)
-        cmd = replay.viewer_command(rrd, web=True, port=web_port, grpc_port=grpc_port)
-        print(
-            f"serving the web viewer: open {web_viewer_url(web_port, grpc_port)} (Ctrl-C to stop)",
-            flush=True,
-        )
-    try:
-        return subprocess.call(cmd)
-    except KeyboardInterrupt:
-        return 0
+    from concic.cli.child import run_owned
+    from concic.io.rrd_file import readable_rrd
+
+    # a recording cut short (killed run, full disk): the viewer gets its whole messages
+    with readable_rrd(rrd) as readable:
+        if not args.web:
+            cmd = replay.viewer_command(readable, web=False)
+        else:
+            web_port = free_port() if args.port is None else checked_port(args.port)
+            grpc_port = free_port(avoid=web_port)
+            cmd = replay.viewer_command(readable, web=True, port=web_port, grpc_port=grpc_port)
+            print(
+                f"serving the web viewer: open {web_viewer_url(web_port, grpc_port)} "
+                "(Ctrl-C to stop)",
+                flush=True,
+            )
+        # the viewer or server stops with concic, whatever stops concic
+        return run_owned(cmd)
