@@ -24,6 +24,7 @@ COMMAND_MODULES = (
     "concic.cli.commands.demo",
     "concic.cli.commands.batch",
     "concic.cli.commands.replay",
+    "concic.cli.commands.view",
     "concic.cli.commands.compare",
 )
 

@@ -34,6 +34,7 @@ Entity layout (also what ``read_series`` returns):
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -44,6 +45,8 @@ from concic.io.rrd_file import open_reader, readable_rrd
 
 TIMELINE = "sim_time"
 SERIES_ROOT = "series"
+# display-only series, outside SERIES_ROOT so read_series returns the run's arrays only
+STEER_LIMIT_ENTITY = "plots/steering/limits"
 
 
 def _quat_z(angle: np.ndarray) -> np.ndarray:
@@ -51,6 +54,56 @@ def _quat_z(angle: np.ndarray) -> np.ndarray:
     half = 0.5 * np.asarray(angle, dtype=float)
     zeros = np.zeros_like(half)
     return np.stack([zeros, zeros, np.sin(half), np.cos(half)], axis=-1)
+
+
+def _quat_y(angle: np.ndarray) -> np.ndarray:
+    half = 0.5 * np.asarray(angle, dtype=float)
+    zeros = np.zeros_like(half)
+    return np.stack([zeros, np.sin(half), zeros, np.cos(half)], axis=-1)
+
+
+# tyre force arrows: newtons per metre of arrow (CONCIC III corners with 10-100 N a wheel)
+FORCE_SCALE_N_PER_M = 200.0
+OFFSET_FULL_RED_M = 0.1  # the trace is red from this |offset| on
+TRACE_STRIP_POINTS = 10  # 3D frames per coloured piece of the driven trace
+LEGEND = """\
+**3D view**
+
+- blue line: the reference path; the driven trace is green on the path, red at
+  |offset| >= 0.1 m; white dot: the projection point; magenta: the preview /
+  look-ahead points the controller was given
+- arrows: each tyre's lateral force at its contact, 1 m = {scale:g} N; arrow colour:
+  the wheel's normal load, blue (unloaded) -> grey (the mean load) -> red (twice it)
+- wheels spin (white bar), steering units steer, casters swivel (estimated from the
+  contact's velocity)
+"""
+
+
+def _offset_colors(offset: np.ndarray) -> np.ndarray:
+    """RGB rows from green (on the path) to red (|offset| >= OFFSET_FULL_RED_M)."""
+    f = np.clip(np.abs(np.nan_to_num(offset)) / OFFSET_FULL_RED_M, 0.0, 1.0)
+    return np.column_stack([40 + 215 * f, 200 * (1 - f) + 30, 40 + 0 * f]).astype(np.uint8)
+
+
+def _load_colors(share: np.ndarray) -> np.ndarray:
+    """RGB rows for a load relative to the mean: blue at 0, grey at 1, red at >= 2."""
+    f = np.clip(np.nan_to_num(share), 0.0, 2.0) - 1.0  # -1 .. 1
+    lo, hi = np.clip(-f, 0, 1), np.clip(f, 0, 1)
+    grey = 170.0
+    r = grey + (255 - grey) * hi - grey * lo * 0.8
+    g = grey * (1 - 0.8 * np.maximum(lo, hi))
+    b = grey + (255 - grey) * lo - grey * hi * 0.8
+    return np.column_stack([r, g, b]).astype(np.uint8)
+
+
+def _color_rows(descriptor, rgb: np.ndarray) -> _ListColumn:
+    """One packed 0xRRGGBBAA colour per row (rerun's Color component)."""
+    import pyarrow as pa
+
+    rgb = np.asarray(rgb, dtype=np.uint32)
+    packed = (rgb[:, 0] << 24) | (rgb[:, 1] << 16) | (rgb[:, 2] << 8) | np.uint32(255)
+    offsets = pa.array(np.arange(len(rgb) + 1, dtype=np.int32))
+    return _ListColumn(descriptor, pa.ListArray.from_arrays(offsets, pa.array(packed)))
 
 
 def _quat_x(angle: np.ndarray) -> np.ndarray:
@@ -83,6 +136,7 @@ class VehicleGeometry:
     body_center_m: tuple[float, float, float]
     roll_axis_height_m: float
     wheels: tuple[WheelPart, ...]
+    visuals: tuple = ()  # the MJCF's visual geoms (concic.io.scene3d.VisualGeom), if any
 
     @classmethod
     def from_vehicle(cls, vehicle) -> VehicleGeometry:
@@ -135,6 +189,7 @@ def geometry_from_mujoco(model, vehicle) -> VehicleGeometry | None:
     tyres = {w.name: ident(geom, f"{w.name}_tyre") for w in vehicle.wheels()}
     if min(base, shell, roll, *tyres.values()) < 0:
         return None
+    shell_body = model.geom_bodyid[shell]
     data = mujoco.MjData(model)
     mujoco.mj_kinematics(model, data)  # qpos0: upright, unrolled, wheels straight
     origin = data.xpos[base].copy()
@@ -147,8 +202,9 @@ def geometry_from_mujoco(model, vehicle) -> VehicleGeometry | None:
         g = tyres[w.name]
         wheel_body = model.geom_bodyid[g]
         axis_body = model.body_parentid[wheel_body]  # the steering unit or caster fork
-        axis = data.xpos[axis_body] - origin
         centre = data.geom_xpos[g] - origin
+        # a fixed wheel hangs on the base or the body: its "axis" is its own centre
+        axis = centre if axis_body in (base, shell_body) else (data.xpos[axis_body] - origin)
         wheels.append(
             WheelPart(
                 name=w.name,
@@ -162,6 +218,15 @@ def geometry_from_mujoco(model, vehicle) -> VehicleGeometry | None:
             )
         )
     centre = data.geom_xpos[shell] - origin
+    from concic.io.scene3d import visual_geoms
+
+    ground = np.array([origin[0], origin[1], ground_z])
+    origins = {"vehicle": ground, "body": np.array([origin[0], origin[1], roll_z])}
+    for part in wheels:
+        carrier = ground + np.array([part.x_m, part.y_m, part.radius_m])
+        origins[f"carrier/{part.name}"] = carrier
+        origins[f"spin/{part.name}"] = carrier + np.array([-part.trail_m, 0.0, 0.0])
+    visuals = visual_geoms(model, data, origins, tyres)
     return VehicleGeometry(
         body_size_m=tuple(float(2.0 * h) for h in model.geom_size[shell]),
         body_center_m=(
@@ -171,6 +236,7 @@ def geometry_from_mujoco(model, vehicle) -> VehicleGeometry | None:
         ),
         roll_axis_height_m=float(roll_z - ground_z),
         wheels=tuple(wheels),
+        visuals=visuals,
     )
 
 
@@ -232,6 +298,7 @@ class RunRecorder:
         geometry: VehicleGeometry | None = None,
         record_3d_hz: float = 50.0,
         recording_id: str | None = None,
+        start_pose: tuple[float, float, float] | None = None,
     ) -> None:
         import rerun as rr
 
@@ -239,11 +306,17 @@ class RunRecorder:
         self.path = Path(rrd_path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.rec = rr.RecordingStream("concic", recording_id=recording_id or recording_name)
-        self.rec.save(str(self.path), default_blueprint=_blueprint(geometry))
+        self.rec.save(str(self.path), default_blueprint=_blueprint(geometry, start_pose))
         self.rec.send_recording_name(recording_name)
         self.geometry = geometry
         self.frame_period_s = 1.0 / record_3d_hz
         self._last_slot = -1.0
+        self._last_mark = -1.0
+        n_wheels = len(geometry.wheels) if geometry is not None else 0
+        self._spin_angle = np.zeros(n_wheels)
+        self._spin_rate = np.zeros(n_wheels)
+        self._spin_t: float | None = None
+        self._trace: list[np.ndarray] = []
         self._channels: dict[str, tuple[str, ...]] = {}
         self._offset_cache: dict[tuple[int, int], object] = {}  # arrow offsets by shape
         self._closed = False
@@ -265,36 +338,71 @@ class RunRecorder:
 
     def _log_geometry(self, geo: VehicleGeometry) -> None:
         rr = self._rr
-        self.rec.log(
-            "world/vehicle/body/box",
-            rr.Boxes3D(
-                centers=[geo.body_center_m],
-                half_sizes=[tuple(0.5 * s for s in geo.body_size_m)],
-                colors=[(200, 200, 210, 120)],
-                fill_mode="solid",
-            ),
-            static=True,
-        )
-        for w in geo.wheels:
-            base = f"world/vehicle/wheels/{w.name}"
+        from concic.io.scene3d import log_visual_geom
+
+        wheel_of = {f"carrier/{w.name}": w.name for w in geo.wheels}
+        spin_of = {f"spin/{w.name}": w.name for w in geo.wheels}
+        for g in geo.visuals:
+            if g.frame == "body":
+                entity = f"world/vehicle/body/{g.name}"
+            elif g.frame in wheel_of:
+                entity = f"world/vehicle/wheels/{wheel_of[g.frame]}/{g.name}"
+            elif g.frame in spin_of:
+                entity = f"world/vehicle/wheels/{spin_of[g.frame]}/hub/spin/{g.name}"
+            else:
+                entity = f"world/vehicle/{g.name}"
+            log_visual_geom(self.rec, rr, entity, g)
+        if not geo.visuals:  # no MJCF (analytical plants): a wireframe body box and tyres
             self.rec.log(
-                f"{base}/tyre",
-                rr.Transform3D(
-                    translation=(-w.trail_m, 0.0, 0.0),
-                    rotation=rr.RotationAxisAngle(axis=(1.0, 0.0, 0.0), degrees=90.0),
+                "world/vehicle/body/box",
+                rr.Boxes3D(
+                    centers=[geo.body_center_m],
+                    half_sizes=[tuple(0.5 * s for s in geo.body_size_m)],
+                    colors=[(217, 140, 25)],
                 ),
                 static=True,
             )
+        for w in geo.wheels:
+            base = f"world/vehicle/wheels/{w.name}"
             self.rec.log(
-                f"{base}/tyre",
-                rr.Cylinders3D(
-                    lengths=[w.width_m],
-                    radii=[w.radius_m],
-                    colors=[(40, 40, 40) if not w.caster else (120, 90, 60)],
+                f"{base}/hub", rr.Transform3D(translation=(-w.trail_m, 0.0, 0.0)), static=True
+            )
+            if not geo.visuals:
+                self.rec.log(
+                    f"{base}/hub/spin/tyre",
+                    rr.Transform3D(rotation=rr.RotationAxisAngle(axis=(1, 0, 0), degrees=90.0)),
+                    static=True,
+                )
+                self.rec.log(
+                    f"{base}/hub/spin/tyre",
+                    rr.Cylinders3D(
+                        lengths=[w.width_m],
+                        radii=[w.radius_m],
+                        colors=[(40, 40, 40) if not w.caster else (120, 90, 60)],
+                        fill_mode="solid",
+                    ),
+                    static=True,
+                )
+            # a light bar across the tyre's face: the cylinder alone does not show it spin
+            self.rec.log(
+                f"{base}/hub/spin/spoke",
+                rr.Boxes3D(
+                    half_sizes=[(0.85 * w.radius_m, 0.5 * w.width_m + 0.002, 0.12 * w.radius_m)],
+                    colors=[(235, 235, 235)],
                     fill_mode="solid",
                 ),
                 static=True,
             )
+            # the tyre's lateral force acts at the contact, under the wheel centre
+            # (origins only: a static component would hide the per-frame vectors)
+            self.rec.log(
+                f"{base}/force",
+                rr.Arrows3D.from_fields(
+                    origins=[(-w.trail_m, 0.0, -w.radius_m + 0.01)], radii=[0.012]
+                ),
+                static=True,
+            )
+        self.log_text("meta/legend", LEGEND.format(scale=FORCE_SCALE_N_PER_M), markdown=True)
 
     # --- time series --------------------------------------------------------------
     def send_series(self, series: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> None:
@@ -319,20 +427,11 @@ class RunRecorder:
                 groups[entity] = (times_s, channels, columns)
             channels.append(channel)
             columns.append(np.asarray(values, dtype=float))
-        descriptor = rr.Scalars.descriptor_scalars()
         time_columns: dict[int, object] = {}  # one arrow time column per time base
         for entity, (times_s, channels, columns) in groups.items():
             n = len(times_s)
             if n == 0:
                 continue
-            path = f"{SERIES_ROOT}/{entity}"
-            known = self._channels.get(path)
-            if known is None:
-                self._channels[path] = tuple(channels)
-                # the legend names, and what read_series splits the rows by
-                self.rec.log(path, self._rr.SeriesLines(names=channels), static=True)
-            elif known != tuple(channels):
-                raise ValueError(f"{path}: channels changed from {known} to {tuple(channels)}")
             index = time_columns.get(id(times_s))
             if index is None:
                 seconds = np.asarray(times_s, dtype=float)
@@ -340,23 +439,130 @@ class RunRecorder:
             block = np.empty((n, len(columns)))
             for j, column in enumerate(columns):
                 block[:, j] = column
-            self.rec.send_columns(
-                path, indexes=[index], columns=[scalar_rows(descriptor, block, self._offset_cache)]
-            )
+            self._send_block(f"{SERIES_ROOT}/{entity}", index, block, channels)
 
-    def send_frames(self, times_s: np.ndarray, signals: np.ndarray, names: Sequence[str]) -> None:
-        """Send 3D frames, decimated to ``record_3d_hz``, from a block of plant signals."""
+    def _send_block(self, path: str, index, block: np.ndarray, channels: list[str]) -> None:
+        known = self._channels.get(path)
+        if known is None:
+            self._channels[path] = tuple(channels)
+            # the legend names, and what read_series splits the rows by
+            self.rec.log(path, self._rr.SeriesLines(names=channels), static=True)
+        elif known != tuple(channels):
+            raise ValueError(f"{path}: channels changed from {known} to {tuple(channels)}")
+        descriptor = self._rr.Scalars.descriptor_scalars()
+        self.rec.send_columns(
+            path, indexes=[index], columns=[scalar_rows(descriptor, block, self._offset_cache)]
+        )
+
+    def log_steer_limits(self, max_steer_rad: float, duration_s: float) -> None:
+        """The steering limits as two lines over the run (drawn in the steering plot)."""
+        rr = self._rr
+        t = np.array([0.0, float(duration_s)])
+        self.rec.log(
+            STEER_LIMIT_ENTITY,
+            rr.SeriesLines(
+                names=["+max_steer_rad", "-max_steer_rad"], colors=[(150, 150, 150)] * 2
+            ),
+            static=True,
+        )
+        block = np.array([[max_steer_rad, -max_steer_rad]] * 2, dtype=float)
+        self.rec.send_columns(
+            STEER_LIMIT_ENTITY,
+            indexes=[rr.TimeColumn(TIMELINE, duration=t)],
+            columns=[scalar_rows(rr.Scalars.descriptor_scalars(), block, self._offset_cache)],
+        )
+
+    def send_frames(
+        self,
+        times_s: np.ndarray,
+        signals: np.ndarray,
+        names: Sequence[str],
+        *,
+        errors: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> None:
+        """Send 3D frames, decimated to ``record_3d_hz``, from a block of plant signals.
+
+        ``errors`` (offset_m, heading_error_rad at the same rows) colour the driven trace
+        and place the projection point on the path.
+        """
         if self.geometry is None or len(times_s) == 0:
             return
         times_s = np.asarray(times_s, dtype=float)
+        signals = np.asarray(signals)
+        col = {n: i for i, n in enumerate(names)}
+        # wheel spin angles: the integral of the spin rates over every physics row
+        spin = np.zeros((len(times_s), len(self.geometry.wheels)))
+        for j, wheel in enumerate(self.geometry.wheels):
+            name = f"wheel_speed_radps/{wheel.name}"
+            if name not in col:
+                continue
+            rate = signals[:, col[name]]
+            dt = np.diff(times_s, prepend=self._spin_t if self._spin_t is not None else times_s[0])
+            prev = np.concatenate([[self._spin_rate[j]], rate[:-1]])
+            spin[:, j] = self._spin_angle[j] + np.cumsum(0.5 * (rate + prev) * dt)
+            self._spin_angle[j] = spin[-1, j]
+            self._spin_rate[j] = rate[-1]
+        self._spin_t = times_s[-1]
         slot = np.floor(times_s / self.frame_period_s + 1e-9)
         keep = np.concatenate([[slot[0] > self._last_slot], slot[1:] > slot[:-1]])
         if not np.any(keep):
             return
         self._last_slot = float(slot[-1])
-        self._send_frames(times_s[keep], np.asarray(signals)[keep], list(names))
+        kept_errors = None if errors is None else tuple(np.asarray(e)[keep] for e in errors)
+        self._send_frames(times_s[keep], signals[keep], list(names), spin[keep], kept_errors)
 
-    def _send_frames(self, t: np.ndarray, rows: np.ndarray, names: list[str]) -> None:
+    def _log_trace(self, x: np.ndarray, y: np.ndarray, offset: np.ndarray) -> None:
+        """The driven trace so far, as static strips coloured by their offset: the whole
+        trace stays in view whatever the time cursor (re-logged, replacing, each block)."""
+        self._trace.append(np.column_stack([x, y, np.nan_to_num(offset)]))
+        pts = np.concatenate(self._trace)
+        per = TRACE_STRIP_POINTS
+        starts = np.arange(0, max(len(pts) - 1, 1), per)
+        strips = [
+            np.column_stack([pts[i : i + per + 1, :2], np.full(len(pts[i : i + per + 1]), 0.004)])
+            for i in starts
+        ]
+        worst = [np.max(np.abs(pts[i : i + per + 1, 2])) for i in starts]
+        self.rec.log(
+            "world/trace",
+            self._rr.LineStrips3D(strips, colors=_offset_colors(np.array(worst)), radii=0.012),
+            static=True,
+        )
+
+    def send_marks(self, times_s: np.ndarray, points: Sequence[np.ndarray]) -> None:
+        """The look-ahead / preview points a controller was given, one (n, 2) array of path
+        points per control instant, decimated to ``record_3d_hz``."""
+        if self.geometry is None or len(times_s) == 0:
+            return
+        times_s = np.asarray(times_s, dtype=float)
+        slot = np.floor(times_s / self.frame_period_s + 1e-9)
+        keep = np.concatenate([[slot[0] > self._last_mark], slot[1:] > slot[:-1]])
+        self._last_mark = float(slot[-1])
+        kept = [np.asarray(points[i], dtype=float).reshape(-1, 2) for i in np.flatnonzero(keep)]
+        if not kept:
+            return
+        rr = self._rr
+        lengths = np.array([len(p) for p in kept])
+        xy = np.concatenate(kept) if lengths.sum() else np.zeros((0, 2))
+        xyz = np.column_stack([xy, np.full(len(xy), 0.01)])
+        self.rec.send_columns(
+            "world/preview",
+            indexes=[rr.TimeColumn(TIMELINE, duration=times_s[keep])],
+            columns=rr.Points3D.columns(
+                positions=xyz,
+                colors=np.tile([[255, 0, 255]], (len(xyz), 1)),
+                radii=[0.035] * len(xyz),
+            ).partition(lengths),
+        )
+
+    def _send_frames(
+        self,
+        t: np.ndarray,
+        rows: np.ndarray,
+        names: list[str],
+        spin: np.ndarray,
+        errors: tuple[np.ndarray, np.ndarray] | None,
+    ) -> None:
         rr = self._rr
         col = {n: i for i, n in enumerate(names)}
 
@@ -366,33 +572,43 @@ class RunRecorder:
         index = [rr.TimeColumn(TIMELINE, duration=t)]
         tf, points = rr.Transform3D, rr.Points3D
 
-        def transform(entity: str, translation: np.ndarray, quaternion: np.ndarray) -> None:
-            self.rec.send_columns(
-                entity,
-                indexes=index,
-                columns=[
-                    vector_rows(tf.descriptor_translation(), translation),
-                    vector_rows(tf.descriptor_quaternion(), quaternion),
-                ],
-            )
+        def transform(entity: str, translation: np.ndarray | None, quaternion: np.ndarray) -> None:
+            columns = [vector_rows(tf.descriptor_quaternion(), quaternion)]
+            if translation is not None:
+                columns.insert(0, vector_rows(tf.descriptor_translation(), translation))
+            self.rec.send_columns(entity, indexes=index, columns=columns)
 
+        n = len(t)
         x, y, yaw = sig("x_m"), sig("y_m"), sig("yaw_rad")
         translation = np.column_stack([x, y, np.zeros_like(x)])
         transform("world/vehicle", translation, _quat_z(yaw))
-        # a new array, not an edit: rerun may still be encoding what it was handed
-        trace = translation + np.array([0.0, 0.0, 0.004])  # just above the path line
-        self.rec.send_columns(
-            "world/trace",
-            indexes=index,
-            columns=[vector_rows(points.descriptor_positions(), trace)],
-        )
+        if errors is not None:
+            offset, heading = errors
+            self._log_trace(x, y, offset)
+            # the projection: back along the path's normal by the offset (offset > 0 left)
+            path_heading = yaw - heading
+            foot = np.column_stack(
+                [x + offset * np.sin(path_heading), y - offset * np.cos(path_heading)]
+            )
+            self.rec.send_columns(
+                "world/projection",
+                indexes=index,
+                columns=[
+                    vector_rows(
+                        points.descriptor_positions(),
+                        np.column_stack([foot, np.full(n, 0.008)]),
+                    )
+                ],
+            )
         geo = self.geometry
         assert geo is not None
         # phi > 0 leans the body toward +W (equations.md): a negative rotation about +U.
-        roll_axis = np.broadcast_to([0.0, 0.0, geo.roll_axis_height_m], (len(t), 3))
+        roll_axis = np.broadcast_to([0.0, 0.0, geo.roll_axis_height_m], (n, 3))
         transform("world/vehicle/body", roll_axis, _quat_x(-sig("roll_rad")))
         u, w, omega = sig("forward_speed_mps"), sig("lateral_speed_mps"), sig("yaw_rate_radps")
-        for wheel in geo.wheels:
+        loads = np.column_stack([sig(f"wheel_load_n/{wh.name}") for wh in geo.wheels])
+        nominal = max(float(np.mean(loads)), 1e-9)
+        for j, wheel in enumerate(geo.wheels):
             if wheel.steer_signal is not None:
                 angle = sig(wheel.steer_signal)
             elif wheel.caster:
@@ -402,9 +618,23 @@ class RunRecorder:
                     moving, np.arctan2(w + wheel.x_m * omega, u - wheel.y_m * omega), 0.0
                 )
             else:
-                angle = np.zeros(len(t))
-            pos = np.broadcast_to([wheel.x_m, wheel.y_m, wheel.radius_m], (len(t), 3))
-            transform(f"world/vehicle/wheels/{wheel.name}", pos, _quat_z(angle))
+                angle = np.zeros(n)
+            pos = np.broadcast_to([wheel.x_m, wheel.y_m, wheel.radius_m], (n, 3))
+            base = f"world/vehicle/wheels/{wheel.name}"
+            transform(base, pos, _quat_z(angle))
+            transform(f"{base}/hub/spin", None, _quat_y(spin[:, j]))
+            force = sig(f"lateral_force_n/{wheel.name}") / FORCE_SCALE_N_PER_M
+            vectors = np.column_stack([np.zeros(n), force, np.zeros(n)])
+            self.rec.send_columns(
+                f"{base}/force",
+                indexes=index,
+                columns=[
+                    vector_rows(rr.Arrows3D.descriptor_vectors(), vectors),
+                    _color_rows(
+                        rr.Arrows3D.descriptor_colors(), _load_colors(loads[:, j] / nominal)
+                    ),
+                ],
+            )
 
     def sync(self) -> None:
         """Wait until everything sent so far is in the file (rerun encodes and writes in its
@@ -420,33 +650,61 @@ class RunRecorder:
         self._closed = True
 
 
-def _blueprint(geometry: VehicleGeometry | None):
+def _blueprint(
+    geometry: VehicleGeometry | None, start_pose: tuple[float, float, float] | None = None
+):
+    import rerun as rr
     import rerun.blueprint as rrb
 
-    upto_now = rrb.VisibleTimeRange(
-        TIMELINE,
-        start=rrb.TimeRangeBoundary.infinite(),
-        end=rrb.TimeRangeBoundary.cursor_relative(),
-    )
     s = SERIES_ROOT
+    # one unit per plot: the errors entity holds offset (m) and heading error (rad) in one
+    # row, so the offset plot hides the second line; the heading is plotted in degrees
+    offset_only = rr.SeriesLines.from_fields(visible_series=[True, False]).visualizer()
     plots = rrb.Vertical(
-        rrb.TimeSeriesView(name="path errors", origin=f"/{s}/errors"),
-        rrb.TimeSeriesView(name="steering", origin=f"/{s}/steering"),
+        rrb.TimeSeriesView(
+            name="path errors: offset (m)",
+            origin=f"/{s}/errors",
+            contents=[f"/{s}/errors", f"/{s}/errors/measured"],
+            overrides={f"/{s}/errors": offset_only, f"/{s}/errors/measured": offset_only},
+        ),
+        rrb.TimeSeriesView(name="heading error (deg)", origin=f"/{s}/errors/heading"),
+        rrb.TimeSeriesView(
+            name="steering (rad), limits",
+            origin=f"/{s}/steering",
+            contents=[f"/{s}/steering/**", f"/{STEER_LIMIT_ENTITY}"],
+        ),
         rrb.Tabs(
-            rrb.TimeSeriesView(name="tyre load", origin=f"/{s}/tyres/wheel_load_n"),
-            rrb.TimeSeriesView(name="slip angle", origin=f"/{s}/tyres/slip_angle_rad"),
-            rrb.TimeSeriesView(name="lateral force", origin=f"/{s}/tyres/lateral_force_n"),
-            rrb.TimeSeriesView(name="speed", origin=f"/{s}/speed"),
-            rrb.TimeSeriesView(name="roll", origin=f"/{s}/body/roll"),
-            rrb.TimeSeriesView(name="yaw rate, lateral accel", origin=f"/{s}/body/motion"),
+            rrb.TimeSeriesView(name="tyre load (N)", origin=f"/{s}/tyres/wheel_load_n"),
+            rrb.TimeSeriesView(name="slip angle (rad)", origin=f"/{s}/tyres/slip_angle_rad"),
+            rrb.TimeSeriesView(name="lateral force (N)", origin=f"/{s}/tyres/lateral_force_n"),
+            rrb.TimeSeriesView(name="speed (m/s)", origin=f"/{s}/speed"),
+            rrb.TimeSeriesView(name="roll (rad, rad/s)", origin=f"/{s}/body/roll"),
+            rrb.TimeSeriesView(
+                name="yaw rate (rad/s), lateral accel (m/s^2)", origin=f"/{s}/body/motion"
+            ),
         ),
     )
-    scene = rrb.Spatial3DView(name="vehicle", origin="/world", time_ranges=[upto_now])
+    # the eye follows the vehicle, looking down from behind and to its right
+    eye = rrb.EyeControls3D(tracking_entity="/world/vehicle")
+    if start_pose is not None:  # start behind and to the right of the vehicle, 4 m away
+        x, y, yaw = start_pose
+        c, s_ = math.cos(yaw), math.sin(yaw)
+        back, right, up = -2.6, -2.2, 2.0
+        eye = rrb.EyeControls3D(
+            position=(x + c * back - s_ * right, y + s_ * back + c * right, up),
+            look_target=(x, y, 0.2),
+            eye_up=(0.0, 0.0, 1.0),
+            tracking_entity="/world/vehicle",
+        )
+    scene = rrb.Spatial3DView(name="vehicle", origin="/world", eye_controls=eye)
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
                 scene,
-                rrb.TextDocumentView(name="scenario", origin="/meta/scenario"),
+                rrb.Tabs(
+                    rrb.TextDocumentView(name="legend", origin="/meta/legend"),
+                    rrb.TextDocumentView(name="scenario", origin="/meta/scenario"),
+                ),
                 row_shares=[3, 1],
             ),
             plots,

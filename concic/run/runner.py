@@ -222,6 +222,7 @@ def simulate(
     diffdrive = vehicle.layout is Layout.DIFFDRIVE
     buf = _RunBuffers(n_ctrl, n_sub, names, plant.physics_dt_s, diffdrive)
     sent = [0, 0]  # rows and control instants already sent to the recorder
+    previews: dict[int, list[tuple[float, float]]] = {}
     last_flush = [0.0, time.perf_counter()]  # simulated and wall time of the last flush
     bar = _Progress(sim.duration_s, progress)
 
@@ -231,7 +232,9 @@ def simulate(
         buf.fill_errors(path, buf.rows)
         sl, cs = slice(sent[0], buf.rows), slice(sent[1], buf.ctrl)
         recorder.send_series(buf.columns(sl, cs))
-        recorder.send_frames(buf.time[sl], buf.signals[sl], names)
+        errors = (buf.errors[sl, 1], buf.errors[sl, 2])
+        recorder.send_frames(buf.time[sl], buf.signals[sl], names, errors=errors)
+        recorder.send_marks(buf.c_time[cs], [previews.pop(k, ()) for k in range(cs.start, cs.stop)])
         sent[0], sent[1] = buf.rows, buf.ctrl
 
     def observe(obs: Observation) -> Observation:
@@ -244,6 +247,8 @@ def simulate(
         buf.c_time[k] = obs.time_s
         buf.c_measured[k] = (measured.offset_m, measured.heading_error_rad, v_ref)
         buf.s_hint[1 + k * n_sub : 1 + (k + 1) * n_sub] = obs.errors.s_m
+        if recorder is not None:  # the path points the controller is shown, for the 3D view
+            previews[k] = [(p.x_m, p.y_m) for p in obs.preview]
         return Observation(
             time_s=obs.time_s,
             state=obs.state,
@@ -431,6 +436,7 @@ def run_scenario(
                 recording_name=f"{scenario.name} {run_dir.name}",
                 geometry=vehicle_geometry(scenario, plant),
                 record_3d_hz=scenario.simulation.record_3d_hz,
+                start_pose=_start_pose(scenario),  # where the 3D view's eye starts
             )
             _record_static(recorder, scenario, resolved, revision)
         try:
@@ -464,6 +470,11 @@ def run_scenario(
     return result
 
 
+def _start_pose(scenario: Scenario) -> tuple[float, float, float]:
+    start = build_path(scenario.path, scenario.source).pose(0.0)
+    return (start.x_m, start.y_m, start.yaw_rad)
+
+
 def _remove_if_empty(folder: Path) -> None:
     try:
         folder.rmdir()
@@ -495,6 +506,7 @@ def _record_static(recorder: Any, scenario: Scenario, resolved: str, revision: s
     # the path's own nodes (<= 0.034 m apart on the shipped shapes) draw it as finely as
     # sampling would, without evaluating the spline point by point (~4 ms a run)
     recorder.log_path(np.column_stack([path.x_m, path.y_m]))
+    recorder.log_steer_limits(scenario.vehicle.max_steer_rad, scenario.simulation.duration_s)
     recorder.log_text("meta/scenario", f"```toml\n{resolved}```", markdown=True)
     recorder.log_text(
         "meta/vehicle", json.dumps(scenario.vehicle.to_dict(derived=True), indent=2, default=str)

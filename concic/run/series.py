@@ -46,6 +46,7 @@ def series_columns(
     out = {
         "errors/offset_m": (t, offset),
         "errors/heading_error_rad": (t, heading),
+        "errors/heading/heading_error_deg": (t, np.degrees(heading)),  # the plot's unit
         "errors/measured/offset_m": (tc, meas_off),
         "errors/measured/heading_error_rad": (tc, meas_head),
         "path/s_m": (tc, s_m),
