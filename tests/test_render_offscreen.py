@@ -120,7 +120,8 @@ def test_a_steered_unit_sits_where_the_reported_pose_projects(render: dict, whee
     c, s = np.cos(yaw), np.sin(yaw)
     centre = np.array([x + c * spec.x_m - s * spec.y_m, y + s * spec.x_m + c * spec.y_m, 0.0])
     # the tyre's top half faces the camera: its outline centre is the wheel centre's column
-    expected = _project(render["cam"], centre + [0.0, 0.0, spec.radius_m], render["size"])
+    top = centre + np.array([0.0, 0.0, spec.radius_m])
+    expected = _project(render["cam"], top, render["size"])
     px = _pixels(render, wheel)
     assert len(px) > 100, f"{wheel} tyre hardly visible ({len(px)} pixels)"
     # 240 px per metre here: 3 px is about 1.3 cm
