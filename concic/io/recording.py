@@ -62,10 +62,9 @@ def _quat_y(angle: np.ndarray) -> np.ndarray:
     return np.stack([zeros, np.sin(half), zeros, np.cos(half)], axis=-1)
 
 
-# tyre force arrows: newtons per metre of arrow (CONCIC III corners with 10-100 N a wheel)
-FORCE_SCALE_N_PER_M = 200.0
+# tyre force arrows: newtons per metre of arrow (CONCIC III corners with 10-50 N a wheel)
+FORCE_SCALE_N_PER_M = 100.0
 OFFSET_FULL_RED_M = 0.1  # the trace is red from this |offset| on
-TRACE_STRIP_POINTS = 10  # 3D frames per coloured piece of the driven trace
 LEGEND = """\
 **3D view**
 
@@ -316,7 +315,8 @@ class RunRecorder:
         self._spin_angle = np.zeros(n_wheels)
         self._spin_rate = np.zeros(n_wheels)
         self._spin_t: float | None = None
-        self._trace: list[np.ndarray] = []
+        self._trace: list[int] = []  # points in each logged piece of the trace
+        self._marks_styled = False
         self._channels: dict[str, tuple[str, ...]] = {}
         self._offset_cache: dict[tuple[int, int], object] = {}  # arrow offsets by shape
         self._closed = False
@@ -512,22 +512,16 @@ class RunRecorder:
         self._send_frames(times_s[keep], signals[keep], list(names), spin[keep], kept_errors)
 
     def _log_trace(self, x: np.ndarray, y: np.ndarray, offset: np.ndarray) -> None:
-        """The driven trace so far, as static strips coloured by their offset: the whole
-        trace stays in view whatever the time cursor (re-logged, replacing, each block)."""
-        self._trace.append(np.column_stack([x, y, np.nan_to_num(offset)]))
-        pts = np.concatenate(self._trace)
-        per = TRACE_STRIP_POINTS
-        starts = np.arange(0, max(len(pts) - 1, 1), per)
-        strips = [
-            np.column_stack([pts[i : i + per + 1, :2], np.full(len(pts[i : i + per + 1]), 0.004)])
-            for i in starts
-        ]
-        worst = [np.max(np.abs(pts[i : i + per + 1, 2])) for i in starts]
+        """The driven trace, as static points coloured by their offset: the whole trace
+        stays in view whatever the time cursor. Each block is its own entity (static data
+        replaces, and each point is converted once)."""
+        xyz = np.column_stack([x, y, np.full(len(x), 0.004)])
         self.rec.log(
-            "world/trace",
-            self._rr.LineStrips3D(strips, colors=_offset_colors(np.array(worst)), radii=0.012),
+            f"world/trace/{len(self._trace):04d}",
+            self._rr.Points3D(xyz, colors=_offset_colors(offset), radii=0.012),
             static=True,
         )
+        self._trace.append(len(x))
 
     def send_marks(self, times_s: np.ndarray, points: Sequence[np.ndarray]) -> None:
         """The look-ahead / preview points a controller was given, one (n, 2) array of path
@@ -541,18 +535,30 @@ class RunRecorder:
         kept = [np.asarray(points[i], dtype=float).reshape(-1, 2) for i in np.flatnonzero(keep)]
         if not kept:
             return
+        import pyarrow as pa
+
         rr = self._rr
+        if not self._marks_styled:
+            self.rec.log(
+                "world/preview",
+                rr.Points3D.from_fields(colors=[(255, 0, 255)], radii=[0.035]),
+                static=True,
+            )
+            self._marks_styled = True
         lengths = np.array([len(p) for p in kept])
         xy = np.concatenate(kept) if lengths.sum() else np.zeros((0, 2))
         xyz = np.column_stack([xy, np.full(len(xy), 0.01)])
+        # a variable number of points per row: the positions column built as vector_rows
+        # does, with offsets from the lengths
+        flat = vector_rows(rr.Points3D.descriptor_positions(), xyz).as_arrow_array().flatten()
+        offsets = pa.array(np.concatenate([[0], np.cumsum(lengths)]).astype(np.int32))
+        column = _ListColumn(
+            rr.Points3D.descriptor_positions(), pa.ListArray.from_arrays(offsets, flat)
+        )
         self.rec.send_columns(
             "world/preview",
             indexes=[rr.TimeColumn(TIMELINE, duration=times_s[keep])],
-            columns=rr.Points3D.columns(
-                positions=xyz,
-                colors=np.tile([[255, 0, 255]], (len(xyz), 1)),
-                radii=[0.035] * len(xyz),
-            ).partition(lengths),
+            columns=[column],
         )
 
     def _send_frames(
