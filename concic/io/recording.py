@@ -34,7 +34,6 @@ Entity layout (also what ``read_series`` returns):
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -62,8 +61,8 @@ def _quat_y(angle: np.ndarray) -> np.ndarray:
     return np.stack([zeros, np.sin(half), zeros, np.cos(half)], axis=-1)
 
 
-# tyre force arrows: newtons per metre of arrow (CONCIC III corners with 10-50 N a wheel)
-FORCE_SCALE_N_PER_M = 100.0
+# tyre force arrows: newtons per metre of arrow (CONCIC III on a 3 m loop at 1 m/s: ~25 N a unit)
+FORCE_SCALE_N_PER_M = 30.0
 OFFSET_FULL_RED_M = 0.1  # the trace is red from this |offset| on
 LEGEND = """\
 **3D view**
@@ -297,7 +296,6 @@ class RunRecorder:
         geometry: VehicleGeometry | None = None,
         record_3d_hz: float = 50.0,
         recording_id: str | None = None,
-        start_pose: tuple[float, float, float] | None = None,
     ) -> None:
         import rerun as rr
 
@@ -305,7 +303,7 @@ class RunRecorder:
         self.path = Path(rrd_path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.rec = rr.RecordingStream("concic", recording_id=recording_id or recording_name)
-        self.rec.save(str(self.path), default_blueprint=_blueprint(geometry, start_pose))
+        self.rec.save(str(self.path), default_blueprint=_blueprint(geometry))
         self.rec.send_recording_name(recording_name)
         self.geometry = geometry
         self.frame_period_s = 1.0 / record_3d_hz
@@ -656,9 +654,7 @@ class RunRecorder:
         self._closed = True
 
 
-def _blueprint(
-    geometry: VehicleGeometry | None, start_pose: tuple[float, float, float] | None = None
-):
+def _blueprint(geometry: VehicleGeometry | None):
     import rerun as rr
     import rerun.blueprint as rrb
 
@@ -690,19 +686,14 @@ def _blueprint(
             ),
         ),
     )
-    # the eye follows the vehicle, looking down from behind and to its right
-    eye = rrb.EyeControls3D(tracking_entity="/world/vehicle")
-    if start_pose is not None:  # start behind and to the right of the vehicle, 4 m away
-        x, y, yaw = start_pose
-        c, s_ = math.cos(yaw), math.sin(yaw)
-        back, right, up = -2.6, -2.2, 2.0
-        eye = rrb.EyeControls3D(
-            position=(x + c * back - s_ * right, y + s_ * back + c * right, up),
-            look_target=(x, y, 0.2),
-            eye_up=(0.0, 0.0, 1.0),
-            tracking_entity="/world/vehicle",
-        )
-    scene = rrb.Spatial3DView(name="vehicle", origin="/world", eye_controls=eye)
+    # the camera follows the vehicle: the view's frame is the vehicle's own (its origin),
+    # the path and trace drawn around it; the eye sits behind it and to its right
+    eye = rrb.EyeControls3D(
+        position=(-2.6, -2.2, 2.0), look_target=(0.0, 0.0, 0.2), eye_up=(0.0, 0.0, 1.0)
+    )
+    scene = rrb.Spatial3DView(
+        name="vehicle", origin="/world/vehicle", contents=["/world/**"], eye_controls=eye
+    )
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(

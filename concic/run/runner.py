@@ -436,7 +436,6 @@ def run_scenario(
                 recording_name=f"{scenario.name} {run_dir.name}",
                 geometry=vehicle_geometry(scenario, plant),
                 record_3d_hz=scenario.simulation.record_3d_hz,
-                start_pose=_start_pose(scenario),  # where the 3D view's eye starts
             )
             _record_static(recorder, scenario, resolved, revision)
         try:
@@ -468,11 +467,6 @@ def run_scenario(
         result.summary["figures"] = [str(p) for p in write_figures(result, run_dir)]
         write_summary(result)
     return result
-
-
-def _start_pose(scenario: Scenario) -> tuple[float, float, float]:
-    start = build_path(scenario.path, scenario.source).pose(0.0)
-    return (start.x_m, start.y_m, start.yaw_rad)
 
 
 def _remove_if_empty(folder: Path) -> None:

@@ -21,7 +21,7 @@ from concic.core.types import VehicleState
 
 NUDGE_S = 0.3  # length of a nudge pulse (simulated seconds)
 NUDGE_G = 0.25  # its lateral force, in vehicle weights
-ARROW_N_PER_M = 100.0  # tyre force arrows: newtons per metre (as in the rerun recording)
+ARROW_N_PER_M = 30.0  # tyre force arrows: newtons per metre (as in the rerun recording)
 KEY_SPACE, KEY_RIGHT, KEY_N, KEY_M = 32, 262, 78, 77  # GLFW key codes
 
 
