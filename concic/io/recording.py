@@ -392,14 +392,8 @@ class RunRecorder:
                 static=True,
             )
             # the tyre's lateral force acts at the contact, under the wheel centre
-            # (origins only: a static component would hide the per-frame vectors)
-            self.rec.log(
-                f"{base}/force",
-                rr.Arrows3D.from_fields(
-                    origins=[(-w.trail_m, 0.0, -w.radius_m + 0.01)], radii=[0.012]
-                ),
-                static=True,
-            )
+            # (radii only: a static component would hide the per-frame vectors)
+            self.rec.log(f"{base}/force", rr.Arrows3D.from_fields(radii=[0.015]), static=True)
         self.log_text("meta/legend", LEGEND.format(scale=FORCE_SCALE_N_PER_M), markdown=True)
 
     # --- time series --------------------------------------------------------------
@@ -634,6 +628,11 @@ class RunRecorder:
                 indexes=index,
                 columns=[
                     vector_rows(rr.Arrows3D.descriptor_vectors(), vectors),
+                    vector_rows(
+                        rr.Arrows3D.descriptor_origins(),
+                        # at the contact, under the (trailing) wheel centre
+                        np.broadcast_to([-wheel.trail_m, 0.0, 0.01 - wheel.radius_m], (n, 3)),
+                    ),
                     _color_rows(
                         rr.Arrows3D.descriptor_colors(), _load_colors(loads[:, j] / nominal)
                     ),
