@@ -286,7 +286,8 @@ class _ListColumn:
 
 
 class RunRecorder:
-    """Buffers a run's arrays and streams them to ``run.rrd`` with ``send_columns``."""
+    """Buffers a run's arrays and streams them to ``run.rrd`` with ``send_columns``; with
+    ``live_url``, to a running rerun viewer as well (``concic run --live``)."""
 
     def __init__(
         self,
@@ -296,6 +297,7 @@ class RunRecorder:
         geometry: VehicleGeometry | None = None,
         record_3d_hz: float = 50.0,
         recording_id: str | None = None,
+        live_url: str | None = None,
     ) -> None:
         import rerun as rr
 
@@ -303,7 +305,14 @@ class RunRecorder:
         self.path = Path(rrd_path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.rec = rr.RecordingStream("concic", recording_id=recording_id or recording_name)
-        self.rec.save(str(self.path), default_blueprint=_blueprint(geometry))
+        if live_url is None:
+            self.rec.save(str(self.path), default_blueprint=_blueprint(geometry))
+        else:  # the file and a running viewer (rerun+http://HOST:PORT/proxy), same data
+            self.rec.set_sinks(
+                rr.FileSink(str(self.path)),
+                rr.GrpcSink(live_url),
+                default_blueprint=_blueprint(geometry),
+            )
         self.rec.send_recording_name(recording_name)
         self.geometry = geometry
         self.frame_period_s = 1.0 / record_3d_hz

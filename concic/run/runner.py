@@ -403,6 +403,7 @@ def run_scenario(
     progress: bool = False,
     plant: Any = None,
     on_control_step: Callable[[float], None] | None = None,
+    live_url: str | None = None,
 ) -> RunResult:
     """Run a scenario (object or file). With ``out_dir``, write ``out_dir/<name>/<timestamp>/``.
 
@@ -436,6 +437,7 @@ def run_scenario(
                 recording_name=f"{scenario.name} {run_dir.name}",
                 geometry=vehicle_geometry(scenario, plant),
                 record_3d_hz=scenario.simulation.record_3d_hz,
+                live_url=live_url,  # also stream to a running viewer
             )
             _record_static(recorder, scenario, resolved, revision)
         try:

@@ -48,7 +48,50 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     add_overrides_option(p, "override a field, e.g. --set controller.params.g=1.5 (repeatable)")
     add_run_options(p, out_default=None)
+    p.add_argument(
+        "--live", action="store_true", help="stream to a rerun viewer while running (spawned)"
+    )
+    p.add_argument(
+        "--connect",
+        metavar="URL",
+        help="stream to a running viewer instead, e.g. rerun+http://127.0.0.1:9876/proxy",
+    )
     p.set_defaults(handler=_run)
+
+
+def live_url(args: argparse.Namespace) -> str | None:
+    """Where ``--live`` / ``--connect`` stream: a viewer spawned here, or the one given."""
+    connect = getattr(args, "connect", None)
+    if connect:
+        if not connect.startswith(("rerun://", "rerun+http://", "rerun+https://")):
+            raise_flag(
+                "--connect", "URL", f"must be a rerun+http://HOST:PORT/proxy URL, got {connect!r}"
+            )
+        return connect
+    if not getattr(args, "live", False):
+        return None
+    from concic.io.replay import has_display
+
+    if not has_display():
+        raise_flag(
+            "--live",
+            "display",
+            "no display to open a viewer on (DISPLAY / WAYLAND_DISPLAY unset); start one "
+            "elsewhere (rerun --serve-web) and give --connect URL",
+        )
+    import rerun as rr
+
+    from concic.cli.commands.replay import free_port
+
+    port = free_port()
+    rr.spawn(port=port, connect=False)  # the viewer outlives the run, to look at it after
+    return f"rerun+http://127.0.0.1:{port}/proxy"
+
+
+def raise_flag(flag: str, field: str, message: str) -> None:
+    from concic.core.errors import InputError
+
+    raise InputError(flag, field, message)
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -71,6 +114,7 @@ def execute(scenario: Any, args: argparse.Namespace, note: str | None = None) ->
         out_dir=out,
         figures=not args.no_figures,
         progress=sys.stderr.isatty(),
+        live_url=live_url(args),
     )
     summary = dict(result.summary)
     summary["run_dir"] = str(result.run_dir)
