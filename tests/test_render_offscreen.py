@@ -112,8 +112,16 @@ def _pixels(render: dict, wheel: str) -> np.ndarray:
     return np.column_stack([cols + 0.5, rows + 0.5])
 
 
-@pytest.mark.parametrize("wheel", ["front", "rear"])
-def test_a_steered_unit_sits_where_the_reported_pose_projects(render: dict, wheel: str) -> None:
+def test_the_steered_units_sit_where_the_reported_pose_projects_turned_by_their_steer(
+    render: dict,
+) -> None:
+    """Both checks on one render (one MuJoCo run and one OSMesa context per test worker)."""
+    for wheel in ("front", "rear"):
+        _check_position(render, wheel)
+        _check_steer(render, wheel)
+
+
+def _check_position(render: dict, wheel: str) -> None:
     vehicle = PRESETS["concic3"]
     spec = next(w for w in vehicle.wheels() if w.name == wheel)
     x, y, yaw = render["pose"]
@@ -128,8 +136,7 @@ def test_a_steered_unit_sits_where_the_reported_pose_projects(render: dict, whee
     np.testing.assert_allclose(px.mean(axis=0), expected, atol=3.0)
 
 
-@pytest.mark.parametrize("wheel", ["front", "rear"])
-def test_a_steered_units_pixels_turn_with_its_steer_angle(render: dict, wheel: str) -> None:
+def _check_steer(render: dict, wheel: str) -> None:
     """The tyre's outline from above is a 0.15 m x 0.03 m rectangle along its rolling
     direction: its principal axis, back in world terms, is yaw + the reported steer."""
     x, y, yaw = render["pose"]

@@ -137,7 +137,7 @@ def test_the_web_viewer_shows_the_recording_in_chromium(recording: Path) -> None
                 executable_path=CHROMIUM,
                 headless=True,
                 args=CHROMIUM_ARGS,
-                viewport={"width": 1280, "height": 720},
+                viewport={"width": 1024, "height": 640},
             )
             page = browser.new_page()
             page.on("pageerror", lambda err: page_errors.append(str(err)))
