@@ -25,6 +25,11 @@ x1.055 -> x1.019, CPU x1.079 -> x1.048, recorder CPU 49 + 54 ms -> 32 + 59 ms
 work: a row id per row on the main thread and, in the file writer, an LZ4 pass
 over every byte (float64 samples do not compress) and the write.
 
+With the full 3D scene (issue 14: MJCF geoms, wheel spin, force arrows coloured by load,
+the trace as coloured points, preview points, one unit per plot) and the 3 s wall-time
+flush, 3 pairs on the loaded machine: recorder CPU 56 ms main thread + 77 ms rerun threads
+= 7.1 % of the unrecorded run's CPU, 19.0 MB; the wall ratios (x0.83-1.07) are load noise.
+
 The plant is MuJoCo when this install has it (the case the goal is about:
 the cheapest plant per step, so recording weighs most), else nonlinear3.
 """
