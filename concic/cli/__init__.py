@@ -26,6 +26,7 @@ COMMAND_MODULES = (
     "concic.cli.commands.demo",
     "concic.cli.commands.batch",
     "concic.cli.commands.replay",
+    "concic.cli.commands.view",
     "concic.cli.commands.compare",
     "concic.cli.commands.excite",
     "concic.cli.commands.identify",

@@ -51,6 +51,9 @@ from concic.run.series import series_columns
 # fewer, larger blocks are cheaper; Ctrl-C and failures still flush everything, only a hard
 # kill loses up to this much of the recording
 FLUSH_EVERY_S = 15.0
+# wall seconds between flushes too: a slow run (a stiff plant, a live viewer, a loaded
+# machine) killed after minutes of wall time keeps all but its last few seconds
+FLUSH_WALL_S = 3.0
 
 
 # --- the loop ---------------------------------------------------------------------------
@@ -229,8 +232,12 @@ class _RunObserver:
         self.flush = flush
         self.bar = bar
         self.on_control_step = on_control_step
-        self.last_flush_s = 0.0
+        self.last_flush_s = 0.0  # simulated and wall time of the last flush
+        self.last_flush_wall_s = time.perf_counter()
         self.loop: Any = None  # set once the loop is built: measure() reads its step count
+        # control step -> the path points the controller is shown, for the 3D view; None
+        # when nothing is recorded
+        self.previews: dict[int, list[tuple[float, float]]] | None = None
 
     def measure(self, obs: Observation) -> Observation:
         """The sensor: noisy, biased, delayed errors and the speed reference, recorded."""
@@ -243,6 +250,8 @@ class _RunObserver:
         buf.c_time[k] = obs.time_s
         buf.c_measured[k] = (measured.offset_m, measured.heading_error_rad, v_ref)
         buf.s_hint[1 + k * n_sub : 1 + (k + 1) * n_sub] = obs.errors.s_m
+        if self.previews is not None:
+            self.previews[k] = [(p.x_m, p.y_m) for p in obs.preview]
         return Observation(
             time_s=obs.time_s,
             state=obs.state,
@@ -271,9 +280,14 @@ class _RunObserver:
         t_end = buf.time[r1 - 1]
         if self.on_control_step is not None:
             self.on_control_step(t_end)
-        if t_end - self.last_flush_s >= FLUSH_EVERY_S:
+        if self.previews is not None and (
+            t_end - self.last_flush_s >= FLUSH_EVERY_S
+            or time.perf_counter() - self.last_flush_wall_s >= FLUSH_WALL_S
+        ):
+            # rerun's batcher and file writer threads put it on disk within a fraction of a
+            # second; no blocking flush here, where a Ctrl-C could land inside rerun
             self.flush()
-            self.last_flush_s = t_end
+            self.last_flush_s, self.last_flush_wall_s = t_end, time.perf_counter()
         self.bar.update(t_end)
 
 
@@ -311,10 +325,14 @@ def simulate(
         buf.fill_errors(path, buf.rows)
         sl, cs = slice(sent[0], buf.rows), slice(sent[1], buf.ctrl)
         recorder.send_series(buf.columns(sl, cs))
-        recorder.send_frames(buf.time[sl], buf.signals[sl], names)
+        errors = (buf.errors[sl, 1], buf.errors[sl, 2])
+        recorder.send_frames(buf.time[sl], buf.signals[sl], names, errors=errors)
+        previews = run.previews
+        recorder.send_marks(buf.c_time[cs], [previews.pop(k, ()) for k in range(cs.start, cs.stop)])
         sent[0], sent[1] = buf.rows, buf.ctrl
 
     run.flush = flush
+    run.previews = {} if recorder is not None else None
     run.on_control_step = on_control_step
     sim = scenario.simulation
     status, reason = "completed", "ran the scenario's full duration"
@@ -509,6 +527,7 @@ def run_scenario(
     plant: Any = None,
     controller: Any = None,
     on_control_step: Callable[[float], None] | None = None,
+    live_url: str | None = None,
 ) -> RunResult:
     """Run a scenario (object or file). With ``out_dir``, write ``out_dir/<name>/<timestamp>/``.
 
@@ -554,6 +573,7 @@ def run_scenario(
                 recording_name=f"{scenario.name} {run_dir.name}",
                 geometry=vehicle_geometry(scenario, plant),
                 record_3d_hz=scenario.simulation.record_3d_hz,
+                live_url=live_url,  # also stream to a running viewer
             )
             _record_static(recorder, scenario, resolved, revision)
         try:
@@ -701,6 +721,7 @@ def _record_static(recorder: Any, scenario: Scenario, resolved: str, revision: s
     # the path's own nodes (<= 0.034 m apart on the shipped shapes) draw it as finely as
     # sampling would, without evaluating the spline point by point (~4 ms a run)
     recorder.log_path(np.column_stack([path.x_m, path.y_m]))
+    recorder.log_steer_limits(scenario.vehicle.max_steer_rad, scenario.simulation.duration_s)
     recorder.log_text("meta/scenario", f"```toml\n{resolved}```", markdown=True)
     recorder.log_text(
         "meta/vehicle", json.dumps(scenario.vehicle.to_dict(derived=True), indent=2, default=str)
