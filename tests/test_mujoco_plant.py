@@ -358,8 +358,8 @@ def test_tipped_over_vehicle_raises_simulation_error(plants):
     p = plants["concic3"]
     p.reset(Pose2D(), 0.0)
     tilt = math.radians(70.0)
-    p.physics.named.data.qpos["base"][2] = 0.6  # clear of the floor
-    p.physics.named.data.qpos["base"][3:7] = [math.cos(tilt / 2), math.sin(tilt / 2), 0.0, 0.0]
+    p.data.joint("base").qpos[2] = 0.6  # clear of the floor
+    p.data.joint("base").qpos[3:7] = [math.cos(tilt / 2), math.sin(tilt / 2), 0.0, 0.0]
     with pytest.raises(SimulationError, match="tipped over") as err:
         p.step(SteerCommand(speed_mps=0.0), 10)
     assert err.value.time_s == pytest.approx(0.001)

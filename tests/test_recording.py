@@ -140,7 +140,7 @@ def test_mujoco_geometry_agrees_with_the_vehicle() -> None:
 
     vehicle = PRESETS["concic3"]
     plant = make_plant("mujoco", vehicle, 0.001)
-    geo = geometry_from_mujoco(plant.physics.model.ptr, vehicle)
+    geo = geometry_from_mujoco(plant.model, vehicle)
     assert geo is not None
     assert geo.roll_axis_height_m == pytest.approx(vehicle.cg_height_m - vehicle.roll_arm_m)
     for part, spec in zip(geo.wheels, vehicle.wheels(), strict=True):

@@ -467,8 +467,7 @@ def vehicle_geometry(scenario: Scenario, plant: Any) -> Any:
     """The 3D geometry to draw: the MuJoCo model's when the plant offers it."""
     from concic.io.recording import VehicleGeometry
 
-    physics = getattr(plant, "physics", None)  # the MuJoCo plant's dm_control Physics
-    model = getattr(getattr(physics, "model", None), "ptr", None)
+    model = getattr(plant, "model", None)  # the MuJoCo plant's mujoco.MjModel
     if model is not None:
         from concic.io.recording import geometry_from_mujoco
 

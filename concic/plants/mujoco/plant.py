@@ -35,8 +35,8 @@ after which MuJoCo resets the data), a non-finite state, a body speed beyond
 from __future__ import annotations
 
 import ctypes
+import logging
 import math
-import os
 from pathlib import Path
 from typing import Any
 
@@ -58,12 +58,6 @@ from concic.plants.mujoco import tyres as ty
 from concic.plants.mujoco.model import compile_model, max_drive_torque_nm
 from concic.vehicles import Axle, Layout, Vehicle
 
-if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
-    # headless: keep dm_control from probing GLFW (and warning) at import
-    os.environ["MUJOCO_GL"] = "disable"
-
-from dm_control.mujoco import Physics, wrapper
-
 
 def _libmujoco() -> ctypes.CDLL:
     """The libmujoco the bindings loaded (same file, so dlopen returns the same instance)."""
@@ -82,6 +76,19 @@ _mj_step1.restype = None
 _mj_step2 = _LIB.mj_step2
 _mj_step2.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
 _mj_step2.restype = None
+
+# MuJoCo's own warning handler prints to stdout and appends to MUJOCO_LOG.TXT in the working
+# folder (it would corrupt `concic run --json` and litter a user's folder); the plant reports
+# every warning itself as a SimulationError. Routed to logging instead, as dm-control's handler
+# did while the plant was built on dm-control's Physics.
+_LOG = logging.getLogger(__name__)
+
+
+def _log_mujoco_warning(message: str) -> None:
+    _LOG.warning("MuJoCo: %s", message)
+
+
+mujoco.set_mju_user_warning(_log_mujoco_warning)
 
 WARNING_NAMES = tuple(k for k in mujoco.mjtWarning.__members__ if k != "mjNWARNING")
 
@@ -397,9 +404,9 @@ class MujocoPlant:
         sim_vehicle = vehicle if steer_lag else vehicle.replace(steer_lag_s=0.0)
         model, self.designs = compile_model(sim_vehicle, physics_dt_s)
         self._dt = float(physics_dt_s)
-        self.physics = Physics.from_model(wrapper.MjModel(model))
-        self.model: mujoco.MjModel = self.physics.model.ptr
-        self.data: mujoco.MjData = self.physics.data.ptr
+        # the plain bindings: dm-control (PyMJCF) is only needed to re-compose the MJCF files
+        self.model: mujoco.MjModel = model
+        self.data = mujoco.MjData(model)
         self._wheel_names = tuple(w.name for w in vehicle.wheels())
         self._signal_names = signal_names(self._wheel_names)
         self._build_tables(tyre_forces, speed_loop_bandwidth_radps, wheel_speed_bandwidth_radps)
@@ -412,7 +419,6 @@ class MujocoPlant:
     # --- set-up ----------------------------------------------------------------
     def _build_tables(self, tyre_forces: bool, speed_bw: float, wheel_bw: float) -> None:
         v, m = self.vehicle, self.model
-        named = self.physics.named.model
         n = len(self.designs)
         itab = np.zeros((n, ty.N_ICOLS), dtype=np.int64)
         ftab = np.zeros((n, ty.N_FCOLS))
@@ -421,12 +427,12 @@ class MujocoPlant:
         for i, wd in enumerate(self.designs):
             p, w = wd.parts, wd.spec
             wb = m.body(p.wheel_body).id
-            dof = int(named.jnt_dofadr[p.spin_joint])
+            dof = int(m.joint(p.spin_joint).dofadr[0])
             itab[i] = (
                 wb,
                 m.body(p.carrier_body).id,
                 dof,
-                int(named.sensor_adr[p.load_sensor]),
+                int(m.sensor(p.load_sensor).adr[0]),
                 m.actuator(p.spin_joint).id if w.driven else -1,
                 int(m.body_rootid[wb]),
             )
@@ -450,7 +456,7 @@ class MujocoPlant:
         )
 
         def qadr(joint: str | None) -> int:
-            return int(named.jnt_qposadr[joint]) if joint else -1
+            return int(m.joint(joint).qposadr[0]) if joint else -1
 
         steer = {
             wd.spec.steered: wd.parts.steer_joint for wd in self.designs if wd.parts.steer_joint
@@ -458,12 +464,12 @@ class MujocoPlant:
         btab = np.zeros(N_B, dtype=np.int64)
         btab[B_BASE] = m.body("base").id
         btab[B_QPOS_FREE] = qadr("base")
-        btab[B_QVEL_FREE] = int(named.jnt_dofadr["base"])
+        btab[B_QVEL_FREE] = int(m.joint("base").dofadr[0])
         btab[B_ROLL_Q] = qadr("roll")
-        btab[B_ROLL_V] = int(named.jnt_dofadr["roll"])
+        btab[B_ROLL_V] = int(m.joint("roll").dofadr[0])
         btab[B_FSTEER_Q] = qadr(steer.get(Axle.FRONT))
         btab[B_RSTEER_Q] = qadr(steer.get(Axle.REAR))
-        btab[B_ACCEL] = int(named.sensor_adr["imu_accel"])
+        btab[B_ACCEL] = int(m.sensor("imu_accel").adr[0])
         btab[B_TYRES] = 1 if tyre_forces else 0
         self._btab = btab
         self._steer_act = {
@@ -514,18 +520,18 @@ class MujocoPlant:
     def reset(self, pose: Pose2D, speed_mps: float) -> VehicleState:
         """Settled ``home`` posture at ``pose``, rolling at ``speed_mps`` along its heading."""
         m, d = self.model, self.data
-        named = self.physics.named.data
         mujoco.mj_resetDataKeyframe(m, d, m.key("home").id)
         speed = float(speed_mps)
-        named.qpos["base"][0:2] = pose.x_m, pose.y_m
+        base = d.joint("base")
+        base.qpos[0:2] = pose.x_m, pose.y_m
         # turn the settled posture (it keeps its static pitch and roll) to the pose's heading
-        settled = named.qpos["base"][3:7].copy()
+        settled = base.qpos[3:7].copy()
         turned = np.zeros(4)
         mujoco.mju_mulQuat(turned, _yaw_quat(pose.yaw_rad), settled)
-        named.qpos["base"][3:7] = turned
-        named.qvel["base"][0:2] = speed * math.cos(pose.yaw_rad), speed * math.sin(pose.yaw_rad)
+        base.qpos[3:7] = turned
+        base.qvel[0:2] = speed * math.cos(pose.yaw_rad), speed * math.sin(pose.yaw_rad)
         for wd in self.designs:
-            named.qvel[wd.parts.spin_joint] = speed / wd.spec.radius_m
+            d.joint(wd.parts.spin_joint).qvel[0] = speed / wd.spec.radius_m
         d.ctrl[:] = 0.0
         d.act[:] = 0.0
         d.xfrc_applied[:] = 0.0

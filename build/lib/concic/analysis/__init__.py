@@ -1,0 +1,1 @@
+"""Analysis layer: characterisation, root loci, sensitivity and model-vs-MuJoCo comparison."""

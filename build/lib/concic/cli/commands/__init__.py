@@ -1,0 +1,1 @@
+"""Subcommands of the ``concic`` CLI, one module each (see ``concic.cli``)."""

@@ -1,0 +1,278 @@
+"""Full-state LQR on the path-tracking error model (7.22)-(7.25), and its
+steering-lag aware variant (section 7.5).
+
+State x = [e_d, V_w, Omega, e_theta] (``concic.dynamics.tracking``), measured:
+the errors from the path, V_w and Omega from the vehicle state. The law is
+
+    delta = delta_ss(kappa) - K(V) (x - x_ss(kappa))
+
+with K(V) the LQR gain minimising integral(x' Q x + R delta^2) for the error
+model at forward speed V (7.30)-(7.36), Q = diag(q_offset, q_lateral_speed,
+q_yaw_rate, q_heading): the Riccati equation is solved by python-control.
+The feedforward (delta_ss, x_ss) is the error model's equilibrium on a path of
+constant curvature kappa (7.22 with x' = 0): delta_ss = L kappa (1 + A_s V^2), the kinematic
+angle plus the understeer term, and x_ss carries the steady sideslip
+(e_theta_ss = -V_w,ss / V), so on a circle the vehicle settles with no offset
+instead of fighting its own sideslip.
+
+Gains are scheduled on speed: designed at reset on a grid of forward speeds
+and interpolated linearly in the measured speed, clamped to the grid (the
+speed is guarded, so nothing divides by a speed near zero). Forward driving
+only.
+
+``LagAwareLqrController`` designs on the lag-augmented model (the commanded
+angle is the input, the actual angle delta_f an extra state with
+delta_f' = (delta_cmd - delta_f) / tau), feeds back the measured steer angle
+too, and leads its trim by tau (``trim_curvatures``). The lag-blind design
+treats delta_cmd as if it acted at once; its loop loses damping as tau grows
+(tests/test_lqr.py shows both).
+
+The trim on a path of varying curvature is not the static map of kappa: a
+front-steered CG needs the trim kappa filtered over the last b metres
+(``trim_curvatures``), which is what keeps the CG on a lane change.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import control
+import numpy as np
+
+from concic.controllers.base import (
+    STEERED_LAYOUTS,
+    Params,
+    clip_steer,
+    guarded_speed,
+    param,
+    require_layout,
+)
+from concic.core.types import Observation, SteerCommand
+from concic.dynamics.tracking import TrackingModel, steady_state, tracking_model
+from concic.paths.base import Path
+from concic.vehicles import Vehicle
+
+
+def lqr_gain(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """State-feedback gain K of (7.35)-(7.36), u = -K x, from python-control's Riccati solver."""
+    gain, _, _ = control.lqr(a, b, q, np.atleast_2d(r))
+    return np.asarray(gain, dtype=float)
+
+
+@dataclass(frozen=True)
+class GainPoint:
+    """A design at one speed: u = u_ff kappa - K (x - x_ff kappa)."""
+
+    speed_mps: float
+    gain: np.ndarray  # m x n
+    x_ff: np.ndarray  # (n,) equilibrium state per unit curvature
+    u_ff: np.ndarray  # (m,) equilibrium input per unit curvature
+
+
+class SpeedSchedule:
+    """Designs on a speed grid, linearly interpolated and clamped to the grid's ends."""
+
+    def __init__(self, speeds_mps: np.ndarray, design: Callable[[float], GainPoint]) -> None:
+        self.speeds_mps = np.asarray(speeds_mps, dtype=float)
+        self.points = [design(float(v)) for v in self.speeds_mps]
+
+    def at(self, speed_mps: float) -> GainPoint:
+        v = float(np.clip(speed_mps, self.speeds_mps[0], self.speeds_mps[-1]))
+        i = int(np.searchsorted(self.speeds_mps, v, side="right")) - 1
+        i = min(max(i, 0), len(self.points) - 2) if len(self.points) > 1 else 0
+        lo = self.points[i]
+        if len(self.points) == 1:
+            return lo
+        hi = self.points[i + 1]
+        w = (v - lo.speed_mps) / (hi.speed_mps - lo.speed_mps)
+        return GainPoint(
+            v,
+            (1 - w) * lo.gain + w * hi.gain,
+            (1 - w) * lo.x_ff + w * hi.x_ff,
+            (1 - w) * lo.u_ff + w * hi.u_ff,
+        )
+
+
+def schedule_speeds(vehicle: Vehicle, min_speed_mps: float, points: int) -> np.ndarray:
+    """The design grid: from min_speed_mps to the vehicle's top speed."""
+    top = max(vehicle.max_speed_mps, min_speed_mps)
+    return np.linspace(min_speed_mps, top, int(points)) if top > min_speed_mps else np.array([top])
+
+
+# The gain-schedule fields every scheduled controller's Params declares, defined once so
+# their meaning and range cannot drift apart (each call is a fresh dataclass field).
+def schedule_min_speed_param():
+    return param(
+        0.2, "lowest design speed of the gain schedule (m/s)", low=0.0, low_inclusive=False
+    )
+
+
+def schedule_points_param():
+    return param(10, "design speeds in the gain schedule", low=1, high=200)
+
+
+def speed_schedule(
+    vehicle: Vehicle, params: Any, design: Callable[[Vehicle, float], GainPoint]
+) -> SpeedSchedule:
+    """``design`` on the grid of ``params.schedule_min_speed_mps`` / ``schedule_points``
+    (any Params declaring the two schedule fields)."""
+    speeds = schedule_speeds(vehicle, params.schedule_min_speed_mps, params.schedule_points)
+    return SpeedSchedule(speeds, lambda v: design(vehicle, v))
+
+
+def tracking_state(observation: Observation) -> np.ndarray:
+    """The measured error-model state x = [e_d, V_w, Omega, e_theta] (``STATES_TRACKING``)."""
+    st, e = observation.state, observation.errors
+    return np.array([e.offset_m, st.lateral_speed_mps, st.yaw_rate_radps, e.heading_error_rad])
+
+
+def feedforward_point(model: TrackingModel, gain: np.ndarray) -> GainPoint:
+    x_ff, u_ff = steady_state(model, 1.0)
+    return GainPoint(model.speed_mps, gain, x_ff, u_ff)
+
+
+_LAGUERRE_X, _LAGUERRE_W = np.polynomial.laguerre.laggauss(10)
+
+
+def trim_curvatures(path: Path, s_m: float, lag_m: float, lead_m: float = 0.0):
+    """(kappa_state, kappa_input): the curvatures that scale the trim's state x_ff and
+    input u_ff at arc length s on a path whose curvature varies.
+
+    Front steer, kinematically: the CG's sideslip is beta = b delta / L and its path
+    curvature (Omega + beta') / V, so holding the CG on the path needs
+    delta + (b / V) delta' = L kappa, i.e. in arc length d delta/ds = (L kappa - delta)/b:
+    the trim follows kappa through a first-order lag of length ``lag_m`` = b. Its
+    solution, the exponentially weighted curvature behind s (a Gauss-Laguerre sum, so
+    the controller keeps no state), scales the whole trim. A double-steer trim has
+    beta = 0 and no lag (``lag_m`` = 0). A steering lag tau makes the input lead its
+    trim: delta_cmd = delta + tau delta', with ``lead_m`` = V tau (read V tau ahead
+    when the trim has no lag of its own).
+    """
+    if lag_m <= 1e-6:
+        return path.curvature(s_m), path.curvature(s_m + lead_m)
+    nodes = zip(_LAGUERRE_X, _LAGUERRE_W, strict=True)
+    trim = float(sum(w * path.curvature(s_m - lag_m * x) for x, w in nodes))
+    return trim, trim + (lead_m / lag_m) * (path.curvature(s_m) - trim)
+
+
+@dataclass(frozen=True)
+class LqrParams(Params):
+    q_offset: float = param(1.0, "weight q_1 on e_d^2 (1/m^2)", low=0.0, low_inclusive=False)
+    q_heading: float = param(1.0, "weight q_2 on e_theta^2 (1/rad^2)", low=0.0)
+    q_lateral_speed: float = param(0.0, "weight on V_w^2 (s^2/m^2)", low=0.0)
+    q_yaw_rate: float = param(0.0, "weight on Omega^2 (s^2/rad^2)", low=0.0)
+    r_steer: float = param(1.0, "weight R on delta_f^2 (1/rad^2)", low=0.0, low_inclusive=False)
+    feedforward: bool = param(True, "curvature feedforward with the understeer term")
+    schedule_min_speed_mps: float = schedule_min_speed_param()
+    schedule_points: int = schedule_points_param()
+
+
+class LqrController:
+    """Full-state LQR with curvature feedforward, gains scheduled on speed (module docstring)."""
+
+    Params = LqrParams
+    name = "lqr"
+    double_steer = False
+
+    def __init__(self, params: LqrParams | None = None) -> None:
+        self.params = params or self.Params()
+
+    # --- design ---------------------------------------------------------------
+    def design_lag_s(self, vehicle: Vehicle) -> float | None:
+        """The steering lag the design assumes (none for the lag-blind design)."""
+        return None
+
+    def weights(self) -> tuple[np.ndarray, np.ndarray]:
+        p = self.params
+        q = np.diag([p.q_offset, p.q_lateral_speed, p.q_yaw_rate, p.q_heading])
+        return q, np.array([[p.r_steer]])
+
+    def model(self, vehicle: Vehicle, speed_mps: float) -> TrackingModel:
+        return tracking_model(
+            vehicle,
+            speed_mps,
+            double_steer=self.double_steer,
+            steer_lag_s=self.design_lag_s(vehicle),
+        )
+
+    def design(self, vehicle: Vehicle, speed_mps: float) -> GainPoint:
+        """Gain and feedforward at one speed (the Riccati solution of (7.36))."""
+        model = self.model(vehicle, speed_mps)
+        q, r = self.weights()
+        n = model.a.shape[0]
+        if n > q.shape[0]:  # lag states: not weighted, the input weight covers them
+            q_full = np.zeros((n, n))
+            q_full[: q.shape[0], : q.shape[0]] = q
+            q = q_full
+        return feedforward_point(model, lqr_gain(model.a, model.b, q, r))
+
+    def reset(self, vehicle: Vehicle, path: Path) -> None:
+        layouts = self._layouts()
+        require_layout(vehicle, self.name, layouts)
+        self.vehicle = vehicle
+        self.schedule = speed_schedule(vehicle, self.params, self.design)
+        self.lag_states = self.design_lag_s(vehicle) is not None
+        self.path = path
+        self.lead_s = self.design_lag_s(vehicle) or 0.0
+
+    def _layouts(self):
+        return STEERED_LAYOUTS
+
+    # --- control --------------------------------------------------------------
+    def measured_state(self, observation: Observation) -> np.ndarray:
+        x = tracking_state(observation)
+        if not self.lag_states:
+            return x
+        # the lag-augmented model's extra states: the actual steer angles
+        st = observation.state
+        lag = [st.front_steer_rad]
+        if self.double_steer:
+            lag.append(st.rear_steer_rad)
+        return np.concatenate([x, lag])
+
+    def feedforward_curvatures(self, observation: Observation, speed_mps: float):
+        """(kappa_state, kappa_input) of the trim; see ``trim_curvatures``."""
+        if not self.params.feedforward:
+            return 0.0, 0.0
+        behind = 0.0 if self.double_steer else self.vehicle.cg_to_rear_m
+        return trim_curvatures(self.path, observation.errors.s_m, behind, speed_mps * self.lead_s)
+
+    def steer(self, observation: Observation) -> np.ndarray:
+        """Unclipped steer angles [delta_f(, delta_r)]."""
+        point = self.schedule.at(guarded_speed(observation.state.forward_speed_mps))
+        k_state, k_input = self.feedforward_curvatures(observation, point.speed_mps)
+        x = self.measured_state(observation)
+        return point.u_ff * k_input - point.gain @ (x - point.x_ff * k_state)
+
+    def __call__(self, observation: Observation) -> SteerCommand:
+        u = self.steer(observation)
+        rear = float(u[1]) if self.double_steer else 0.0
+        return SteerCommand(
+            front_steer_rad=clip_steer(float(u[0]), self.vehicle),
+            rear_steer_rad=clip_steer(rear, self.vehicle),
+            speed_mps=observation.speed_ref_mps,
+        )
+
+
+@dataclass(frozen=True)
+class LagAwareLqrParams(LqrParams):
+    steer_lag_s: float | None = param(
+        None,
+        "steering lag tau the design assumes (s); None: the vehicle's steer_lag_s",
+        low=0.0,
+        low_inclusive=False,
+    )
+
+
+class LagAwareLqrController(LqrController):
+    """LQR designed on the lag-augmented error model (section 7.5, 6.24-style lag)."""
+
+    Params = LagAwareLqrParams
+    name = "lqr_lag"
+
+    def design_lag_s(self, vehicle: Vehicle) -> float | None:
+        tau = self.params.steer_lag_s
+        tau = vehicle.steer_lag_s if tau is None else tau
+        return tau if tau > 0.0 else None

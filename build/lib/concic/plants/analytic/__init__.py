@@ -1,0 +1,1 @@
+"""Analytical plants: the vehicle models of ``concic.dynamics`` integrated behind ``Plant``."""

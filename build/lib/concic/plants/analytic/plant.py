@@ -1,0 +1,766 @@
+"""Analytical plants: the chapter-4 models behind the ``concic.core.types.Plant`` protocol.
+
+Every plant integrates its model with ``scipy.integrate.solve_ivp`` over each
+``step()`` call (one control interval: the command is constant there, so the
+solver never steps across a discontinuity), with ``t_eval`` at the physics
+steps to fill the runner's signal buffer.
+
+Commands:
+
+* ``SteerCommand``: each steering angle is clipped to +/- ``max_steer_rad``
+  (the limit applies to the command, so the lagged angle never exceeds it
+  either) and passes through the first-order lag ``tau = steer_lag_s``
+  (option ``steer_lag=False`` removes it). An axle the layout does not steer
+  ignores its command. ``speed_mps`` feeds a PI speed loop (with rolling
+  resistance feed-forward, the force limited to ``mu M g``) whose tractive
+  force is shared equally by the driven wheels; ``drive_torque_nm`` gives one
+  torque per driven wheel (``Vehicle.wheels()`` order) and bypasses the loop.
+* ``WheelSpeedCommand``: the differential-drive layout (kinematic plant, and
+  nonlinear4w through per-wheel spin-rate servos).
+
+Plant kinds here: nonlinear4w (``FourWheelPlant``, every contact, wheel spin
+inertia), nonlinear3 / nonlinear2 (``BicyclePlant``), linear3 / linear2
+(``LinearPlant``: linear lateral model at the reset speed, forward speed held
+constant, world pose integrated), kinematic.
+
+Per-wheel signals: bicycle-type plants (nonlinear3, nonlinear2, linear3,
+linear2, steered kinematic) report one value per axle with
+``wheel_names == ("front", "rear")``: the axle's load, slip angle and lateral
+force, and its rolling speed ``v_long / r`` as the wheel speed. The kinematic
+plants report zero slip and zero lateral force (their side forces are
+constraint forces, not modelled). The differential-drive kinematic plant
+reports ``("drive_left", "drive_right")``; nonlinear4w reports every contact of
+``Vehicle.wheels()``.
+
+Disturbances (``set_disturbance``) act on the dynamic plants; a kinematic
+model cannot slip, so the kinematic plants ignore them.
+
+A state that is not finite, or a body speed beyond ``100 * max_speed_mps``,
+or a roll beyond 90 degrees raises ``SimulationError`` with the time.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from concic.core.errors import InputError, SimulationError
+from concic.core.types import (
+    BODY_SIGNALS,
+    WHEEL_SIGNALS,
+    Command,
+    Pose2D,
+    SteerCommand,
+    VehicleState,
+    WheelSpeedCommand,
+)
+from concic.dynamics import kinematic as kin
+from concic.dynamics import linear as lin
+from concic.dynamics import nonlinear as nl
+from concic.vehicles import Axle, Layout, Vehicle
+
+AXLE_WHEELS = ("front", "rear")
+
+
+class _NonFinite(Exception):
+    def __init__(self, time_s: float, names: str) -> None:
+        super().__init__(names)
+        self.time_s = float(time_s)
+        self.names = names
+
+
+class _SpeedLoop:
+    """PI speed loop on V_u: F = f_r M g + M (k_p e + k_i I), |F| <= mu M g.
+
+    Gains put both closed-loop poles of ``M V' = F - F_R`` at ``-bandwidth``.
+    The integral stops while the force is saturated in the error's direction.
+    """
+
+    def __init__(self, vehicle: Vehicle, bandwidth_radps: float) -> None:
+        if not bandwidth_radps > 0:
+            raise InputError("plant", "speed_loop_bandwidth_radps", "must be > 0")
+        self.mass_kg = vehicle.mass_kg
+        self.k_p = 2.0 * bandwidth_radps
+        self.k_i = bandwidth_radps**2
+        self.feed_forward_n = vehicle.rolling_resistance * vehicle.weight_n
+        self.limit_n = vehicle.tyre_friction_coefficient * vehicle.weight_n
+
+    def force(self, error_mps: float, integral: float) -> tuple[float, float]:
+        """(force, d integral / dt)."""
+        raw = self.feed_forward_n + self.mass_kg * (self.k_p * error_mps + self.k_i * integral)
+        if raw > self.limit_n:
+            return self.limit_n, min(error_mps, 0.0)
+        if raw < -self.limit_n:
+            return -self.limit_n, max(error_mps, 0.0)
+        return raw, error_mps
+
+
+class AnalyticPlant:
+    """Shared machinery: commands, speed loop, integration, divergence checks, signals.
+
+    Subclasses give the model (``_rhs_model``), the initial state, and the
+    signals of a state (``_signals``).
+    """
+
+    wheel_names_: tuple[str, ...] = AXLE_WHEELS
+    _n_aux = 1  # controller states after the model's (speed-loop integral)
+
+    def __init__(
+        self,
+        vehicle: Vehicle,
+        physics_dt_s: float,
+        *,
+        steer_lag: bool = True,
+        speed_loop_bandwidth_radps: float = 4.0,
+        method: str = "RK45",
+        rtol: float = 1e-6,
+        atol: float = 1e-8,
+    ) -> None:
+        if not (isinstance(physics_dt_s, int | float) and 0 < physics_dt_s <= 1.0):
+            raise InputError("plant", "physics_dt_s", f"must be in (0, 1] s, got {physics_dt_s!r}")
+        self.vehicle = vehicle
+        self._dt = float(physics_dt_s)
+        self.steer_lag_s = vehicle.steer_lag_s if steer_lag else 0.0
+        self._loop = _SpeedLoop(vehicle, speed_loop_bandwidth_radps)
+        self._solver = {"method": method, "rtol": rtol, "atol": atol}
+        self._driven = [w for w in vehicle.wheels() if w.driven]
+        self._disturbance = (0.0, 0.0)
+        self._speed_limit = 100.0 * vehicle.max_speed_mps
+        self._steps = 0
+        self._z: np.ndarray | None = None
+        self._set_defaults(0.0)
+
+    # --- Plant protocol ------------------------------------------------------
+    @property
+    def physics_dt_s(self) -> float:
+        return self._dt
+
+    @property
+    def wheel_names(self) -> tuple[str, ...]:
+        return self.wheel_names_
+
+    @property
+    def time_s(self) -> float:
+        return self._steps * self._dt
+
+    def set_disturbance(self, lateral_force_n: float = 0.0, yaw_moment_nm: float = 0.0) -> None:
+        self._disturbance = (float(lateral_force_n), float(yaw_moment_nm))
+
+    def reset(self, pose: Pose2D, speed_mps: float) -> VehicleState:
+        self._steps = 0
+        self._set_defaults(float(speed_mps))
+        x0 = self._initial_state(pose, float(speed_mps))
+        self._z = np.concatenate([x0, np.zeros(self._n_aux)])
+        return self._state(0.0, self._z)
+
+    def step(
+        self, command: Command, n_steps: int = 1, out: np.ndarray | None = None
+    ) -> VehicleState:
+        if self._z is None:
+            raise RuntimeError("call reset() before step()")
+        self._set_command(command)
+        t0 = self.time_s
+        t_eval = t0 + self._dt * np.arange(1, n_steps + 1)
+        with np.errstate(all="ignore"):
+            try:
+                sol = solve_ivp(
+                    self._guarded_rhs, (t0, t_eval[-1]), self._z, t_eval=t_eval, **self._solver
+                )
+            except _NonFinite as err:
+                raise SimulationError(err.time_s, f"non-finite derivative ({err.names})") from None
+            except (ValueError, ZeroDivisionError, OverflowError) as err:
+                raise SimulationError(t0, f"integration failed: {err}") from None
+        if sol.status < 0 or sol.y.shape[1] != n_steps:
+            raise SimulationError(t0, f"integration failed: {sol.message}")
+        for k in range(n_steps):
+            self._check(t_eval[k], sol.y[:, k])
+        if out is not None:
+            for k in range(n_steps):
+                out[k] = self._row(t_eval[k], sol.y[:, k])
+        self._z = sol.y[:, -1].copy()
+        self._steps += n_steps
+        return self._state(self.time_s, self._z)
+
+    def _guarded_rhs(self, t: float, z: np.ndarray) -> np.ndarray:
+        # Stop at the first non-finite rate: some solvers (LSODA) would otherwise
+        # retry with ever smaller steps for a very long time before giving up.
+        dz = self._rhs(t, z)
+        if not np.all(np.isfinite(dz)):
+            names = (*self._state_names(), *("controller",) * self._n_aux)
+            bad = [names[i] for i in np.flatnonzero(~np.isfinite(dz)) if i < len(names)]
+            raise _NonFinite(t, ", ".join(bad))
+        return dz
+
+    # --- commands ------------------------------------------------------------
+    def _set_defaults(self, speed_mps: float) -> None:
+        self._steer_cmd = (0.0, 0.0)
+        self._speed_ref: float | None = speed_mps
+        self._wheel_force = None
+
+    def _set_command(self, command: Command) -> None:
+        if not isinstance(command, SteerCommand):
+            raise InputError(
+                "command",
+                "type",
+                f"{type(self).__name__} for layout {self.vehicle.layout} needs a SteerCommand, "
+                f"got {type(command).__name__}",
+            )
+        lim = self.vehicle.max_steer_rad
+        axles = self.vehicle.steered_axles
+        front = min(max(command.front_steer_rad, -lim), lim) if Axle.FRONT in axles else 0.0
+        rear = min(max(command.rear_steer_rad, -lim), lim) if Axle.REAR in axles else 0.0
+        self._steer_cmd = (front, rear)
+        if command.drive_torque_nm is not None:
+            torques = tuple(command.drive_torque_nm)
+            if len(torques) != len(self._driven):
+                raise InputError(
+                    "command",
+                    "drive_torque_nm",
+                    f"needs {len(self._driven)} torques (driven wheels "
+                    f"{', '.join(w.name for w in self._driven)}), got {len(torques)}",
+                )
+            self._speed_ref = None
+            self._wheel_force = tuple(
+                t / w.radius_m for t, w in zip(torques, self._driven, strict=True)
+            )
+        elif command.speed_mps is not None:
+            self._speed_ref = float(command.speed_mps)
+            self._wheel_force = None
+        # Neither given: keep the previous speed reference or torques.
+
+    def _drive(self, z: np.ndarray) -> tuple[tuple[float, ...], float]:
+        """Tractive force per driven wheel and the speed-loop integral's derivative."""
+        if self._wheel_force is not None:
+            return self._wheel_force, 0.0
+        force, d_int = self._loop.force(self._speed_ref - float(z[nl.I_VU]), float(z[-1]))
+        share = force / len(self._driven)
+        return (share,) * len(self._driven), d_int
+
+    def _axle_forces(self, wheel_forces: tuple[float, ...]) -> tuple[float, float]:
+        front = sum(f for f, w in zip(wheel_forces, self._driven, strict=True) if w.x_m > 0)
+        rear = sum(f for f, w in zip(wheel_forces, self._driven, strict=True) if w.x_m <= 0)
+        return front, rear
+
+    # --- integration ---------------------------------------------------------
+    def _rhs(self, t: float, z: np.ndarray) -> np.ndarray:
+        forces, d_int = self._drive(z)
+        dx = self._rhs_model(t, z[:-1], forces)
+        return np.append(dx, d_int)
+
+    def _check(self, t: float, z: np.ndarray) -> None:
+        if not np.all(np.isfinite(z)):
+            model = z[: len(z) - self._n_aux]
+            bad = [self._state_names()[i] for i in np.flatnonzero(~np.isfinite(model))]
+            raise SimulationError(t, f"non-finite state ({', '.join(bad) or 'speed loop'})")
+        speed = math.hypot(z[nl.I_VU], z[nl.I_VW]) if len(z) > nl.I_VW + 1 else abs(z[nl.I_VU])
+        if speed > self._speed_limit:
+            raise SimulationError(t, f"body speed {speed:.3g} m/s beyond {self._speed_limit:g} m/s")
+        if self._has_roll() and abs(z[nl.I_PHI]) > math.pi / 2:
+            raise SimulationError(t, f"roll angle {z[nl.I_PHI]:.3g} rad: the body rolled over")
+
+    def _has_roll(self) -> bool:
+        return False
+
+    def _row(self, t: float, z: np.ndarray) -> np.ndarray:
+        body, wheels = self._signals(t, z)
+        return np.asarray(
+            [body[s] for s in BODY_SIGNALS] + [v for s in WHEEL_SIGNALS for v in wheels[s]]
+        )
+
+    def _state(self, t: float, z: np.ndarray) -> VehicleState:
+        body, wheels = self._signals(t, z)
+        return VehicleState(
+            time_s=t,
+            wheel_names=self.wheel_names,
+            **{k: float(v) for k, v in body.items()},
+            **{k: tuple(float(x) for x in v) for k, v in wheels.items()},
+        )
+
+    # --- subclass hooks ------------------------------------------------------
+    def _state_names(self) -> tuple[str, ...]:
+        raise NotImplementedError
+
+    def _initial_state(self, pose: Pose2D, speed_mps: float) -> np.ndarray:
+        raise NotImplementedError
+
+    def _rhs_model(self, t: float, x: np.ndarray, wheel_forces: tuple[float, ...]) -> np.ndarray:
+        raise NotImplementedError
+
+    def _signals(self, t: float, z: np.ndarray) -> tuple[dict[str, float], dict[str, tuple]]:
+        raise NotImplementedError
+
+
+def _require_steered(vehicle: Vehicle, kind: str) -> None:
+    if vehicle.layout is Layout.DIFFDRIVE:
+        raise InputError(
+            "plant",
+            "kind",
+            f"{kind} is a steered bicycle model; the diffdrive layout needs 'kinematic' "
+            "or 'nonlinear4w'",
+        )
+
+
+def _body_signals(x: np.ndarray, d_f: float, d_r: float, a_y: float, roll: bool) -> dict:
+    return {
+        "x_m": x[nl.I_X],
+        "y_m": x[nl.I_Y],
+        "yaw_rad": x[nl.I_PSI],
+        "forward_speed_mps": x[nl.I_VU],
+        "lateral_speed_mps": x[nl.I_VW],
+        "yaw_rate_radps": x[nl.I_OMEGA],
+        "roll_rad": x[nl.I_PHI] if roll else 0.0,
+        "roll_rate_radps": x[nl.I_P] if roll else 0.0,
+        "front_steer_rad": d_f,
+        "rear_steer_rad": d_r,
+        "lateral_accel_mps2": a_y,
+    }
+
+
+def _initial_body(pose: Pose2D, speed_mps: float, n_states: int) -> np.ndarray:
+    x = np.zeros(n_states)
+    x[[nl.I_X, nl.I_Y, nl.I_PSI, nl.I_VU]] = pose.x_m, pose.y_m, pose.yaw_rad, speed_mps
+    return x
+
+
+class BicyclePlant(AnalyticPlant):
+    """Nonlinear bicycle plant: ``bicycle3`` (roll=True) or ``bicycle2`` (roll=False)."""
+
+    def __init__(
+        self,
+        vehicle: Vehicle,
+        physics_dt_s: float,
+        *,
+        roll: bool = True,
+        tyre: nl.TyreOptions | None = None,
+        **options: Any,
+    ) -> None:
+        _require_steered(vehicle, "nonlinear3" if roll else "nonlinear2")
+        self._roll = roll
+        super().__init__(vehicle, physics_dt_s, **options)
+        self.params = nl.BicycleParams(vehicle, self.steer_lag_s, tyre or nl.TyreOptions())
+        self._f: Callable = nl.bicycle3 if roll else nl.bicycle2
+        self._eval = nl._bicycle_eval
+
+    def _has_roll(self) -> bool:
+        return self._roll
+
+    def _state_names(self) -> tuple[str, ...]:
+        return nl.bicycle_state_names(self.params, self._roll)
+
+    def _initial_state(self, pose: Pose2D, speed_mps: float) -> np.ndarray:
+        return _initial_body(pose, speed_mps, len(self._state_names()))
+
+    def _input(self, wheel_forces: tuple[float, ...]) -> list[float]:
+        f_front, f_rear = self._axle_forces(wheel_forces)
+        return [*self._steer_cmd, f_front, f_rear, *self._disturbance]
+
+    def _rhs_model(self, t, x, wheel_forces):
+        return self._f(t, x, self._input(wheel_forces), self.params)
+
+    def _signals(self, t, z):
+        forces, _ = self._drive(z)
+        _, aux = self._eval(z[:-1], self._input(forces), self.params, self._roll)
+        body = _body_signals(
+            z, aux["front_steer_rad"], aux["rear_steer_rad"], aux["lateral_accel_mps2"], self._roll
+        )
+        return body, {s: aux[s] for s in WHEEL_SIGNALS}
+
+
+class KinematicPlant(AnalyticPlant):
+    """Kinematic bicycle/tricycle/double-steer plant (no slip; disturbances ignored)."""
+
+    def __init__(self, vehicle: Vehicle, physics_dt_s: float, **options: Any) -> None:
+        super().__init__(vehicle, physics_dt_s, **options)
+        self.params = kin.KinematicParams(vehicle, self.steer_lag_s)
+        double = Axle.REAR in vehicle.steered_axles
+        self._f = kin.kinematic_double_steer if double else kin.kinematic_bicycle
+
+    def _state_names(self) -> tuple[str, ...]:
+        return kin.kinematic_state_names(self.params)
+
+    def _initial_state(self, pose: Pose2D, speed_mps: float) -> np.ndarray:
+        return _initial_body(pose, speed_mps, len(self._state_names()))
+
+    def _input(self, wheel_forces):
+        return [*self._steer_cmd, sum(wheel_forces)]
+
+    def _rhs_model(self, t, x, wheel_forces):
+        return self._f(t, x, self._input(wheel_forces), self.params)
+
+    def _check(self, t: float, z: np.ndarray) -> None:
+        if not np.all(np.isfinite(z)):
+            raise SimulationError(t, "non-finite state")
+        if abs(z[nl.I_VU]) > self._speed_limit:
+            raise SimulationError(t, f"speed {z[nl.I_VU]:.3g} m/s beyond {self._speed_limit:g} m/s")
+
+    def _signals(self, t, z):
+        v = self.vehicle
+        if self.steer_lag_s > 0:
+            d_f, d_r = float(z[4]), float(z[5])
+        else:
+            d_f, d_r = self._steer_cmd
+        if self._f is kin.kinematic_bicycle:
+            d_r = 0.0
+        vu = float(z[nl.I_VU])
+        vw, om = kin.body_velocities(v, vu, d_f, d_r)
+        forces, _ = self._drive(z)
+        dx = self._f(t, z[:-1], self._input(forces), self.params)
+        a_u = dx[nl.I_VU] - vw * om
+        # a_y = V_w' + V_u Omega; V_w' follows from differentiating the constraints.
+        a, b, wb = v.cg_to_front_m, v.cg_to_rear_m, v.wheelbase_m
+        tf, tr = math.tan(d_f), math.tan(d_r)
+        dtf = (1 + tf * tf) * (dx[4] if self.steer_lag_s > 0 else 0.0)
+        dtr = (1 + tr * tr) * (dx[5] if self.steer_lag_s > 0 else 0.0)
+        vw_dot = (dx[nl.I_VU] * (b * tf + a * tr) + vu * (b * dtf + a * dtr)) / wb
+        body = {
+            "x_m": z[0],
+            "y_m": z[1],
+            "yaw_rad": z[2],
+            "forward_speed_mps": vu,
+            "lateral_speed_mps": vw,
+            "yaw_rate_radps": om,
+            "roll_rad": 0.0,
+            "roll_rate_radps": 0.0,
+            "front_steer_rad": d_f,
+            "rear_steer_rad": d_r,
+            "lateral_accel_mps2": vw_dot + vu * om,
+        }
+        n_f, n_r = _axle_loads(v, a_u)
+        speed_f = math.hypot(vu, vw + a * om) / v.wheel_radius_m
+        speed_r = math.hypot(vu, vw - b * om) / v.wheel_radius_m
+        wheels = {
+            "wheel_speed_radps": (speed_f, speed_r),
+            "wheel_load_n": (n_f, n_r),
+            "slip_angle_rad": (0.0, 0.0),
+            "lateral_force_n": (0.0, 0.0),
+        }
+        return body, wheels
+
+
+def _axle_loads(v: Vehicle, a_u: float) -> tuple[float, float]:
+    """(4.12)-(4.13): static split plus longitudinal load transfer."""
+    w, wb = v.weight_n, v.wheelbase_m
+    transfer = v.mass_kg * a_u * v.cg_height_m / wb
+    return max(w * v.cg_to_rear_m / wb - transfer, 0.0), max(
+        w * v.cg_to_front_m / wb + transfer, 0.0
+    )
+
+
+class DiffDriveKinematicPlant(AnalyticPlant):
+    """Kinematic differential drive (thesis 7.4): wheel spin rates are the command."""
+
+    wheel_names_ = ("drive_left", "drive_right")
+
+    def __init__(self, vehicle: Vehicle, physics_dt_s: float, **options: Any) -> None:
+        super().__init__(vehicle, physics_dt_s, **options)
+        self.params = kin.KinematicParams(vehicle, 0.0)
+        self._wheel_cmd = (0.0, 0.0)
+
+    def _state_names(self) -> tuple[str, ...]:
+        return kin.STATES_DIFFDRIVE
+
+    def _initial_state(self, pose: Pose2D, speed_mps: float) -> np.ndarray:
+        w = speed_mps / self.vehicle.wheel_radius_m
+        self._wheel_cmd = (w, w)
+        return np.array([pose.x_m, pose.y_m, pose.yaw_rad])
+
+    def _set_command(self, command: Command) -> None:
+        if not isinstance(command, WheelSpeedCommand):
+            raise InputError(
+                "command",
+                "type",
+                "the diffdrive kinematic plant needs a WheelSpeedCommand, got "
+                f"{type(command).__name__}",
+            )
+        self._wheel_cmd = (float(command.left_wheel_radps), float(command.right_wheel_radps))
+
+    def _rhs(self, t, z):
+        return np.append(kin.diffdrive(t, z[:-1], self._wheel_cmd, self.params), 0.0)
+
+    def _check(self, t: float, z: np.ndarray) -> None:
+        if not np.all(np.isfinite(z)):
+            raise SimulationError(t, "non-finite state")
+
+    def _signals(self, t, z):
+        v = self.vehicle
+        r, d = v.wheel_radius_m, v.half_track_m
+        w_l, w_r = self._wheel_cmd
+        vu, om = 0.5 * r * (w_r + w_l), 0.5 * r * (w_r - w_l) / d
+        body = {
+            "x_m": z[0],
+            "y_m": z[1],
+            "yaw_rad": z[2],
+            "forward_speed_mps": vu,
+            "lateral_speed_mps": 0.0,
+            "yaw_rate_radps": om,
+            "roll_rad": 0.0,
+            "roll_rate_radps": 0.0,
+            "front_steer_rad": 0.0,
+            "rear_steer_rad": 0.0,
+            "lateral_accel_mps2": vu * om,
+        }
+        n_drive = _static_loads(v)
+        wheels = {
+            "wheel_speed_radps": (w_l, w_r),
+            "wheel_load_n": n_drive,
+            "slip_angle_rad": (0.0, 0.0),
+            "lateral_force_n": (0.0, 0.0),
+        }
+        return body, wheels
+
+
+def _static_loads(v: Vehicle) -> tuple[float, float]:
+    """Drive-wheel loads of the diffdrive layout: equal vertical compliance at all contacts."""
+    wheels = v.wheels()
+    g = np.array([[1.0] * len(wheels), [w.x_m for w in wheels], [w.y_m for w in wheels]])
+    loads = np.linalg.pinv(g) @ np.array([v.weight_n, 0.0, 0.0])
+    return float(loads[0]), float(loads[1])
+
+
+class FourWheelPlant(AnalyticPlant):
+    """Four-wheel model (4.1)-(4.25): every contact of ``Vehicle.wheels()``.
+
+    ``wheel_inertia=True`` (default) integrates (4.1)-(4.21) with a spin state
+    per non-caster wheel; ``False`` the reduced model (4.22)-(4.25). Per-wheel
+    signals follow ``Vehicle.wheels()`` (casters included: load, zero slip and
+    zero side force, their rolling speed).
+
+    Steered layouts take a ``SteerCommand``: the speed loop's tractive force
+    (or ``drive_torque_nm``) becomes an equal torque ``T = F r / n`` on each
+    driven wheel. The diffdrive layout takes a ``WheelSpeedCommand``: each
+    drive wheel has a PI spin-rate servo (both poles at
+    ``-wheel_servo_bandwidth_radps`` for the wheel's share of the vehicle's
+    inertia, the torque limited to what friction can pass, ``mu N r``), which
+    needs the spin states, hence ``wheel_inertia=True``.
+
+    The spin dynamics are stiff (``r^2 C_x / (J V)`` is about 3500 1/s on
+    concic3 at 1 m/s), so the default integrator is LSODA, which switches to a
+    stiff method when it has to.
+    """
+
+    def __init__(
+        self,
+        vehicle: Vehicle,
+        physics_dt_s: float,
+        *,
+        wheel_inertia: bool = True,
+        tyre: nl.TyreOptions | None = None,
+        wheel_servo_bandwidth_radps: float = 20.0,
+        method: str = "LSODA",
+        **options: Any,
+    ) -> None:
+        self._diff = vehicle.layout is Layout.DIFFDRIVE
+        if self._diff and not wheel_inertia:
+            raise InputError(
+                "plant",
+                "wheel_inertia",
+                "the diffdrive layout is commanded by wheel spin rates, which needs "
+                "wheel_inertia = true",
+            )
+        if not wheel_servo_bandwidth_radps > 0:
+            raise InputError("plant", "wheel_servo_bandwidth_radps", "must be > 0")
+        self._n_aux = 2 if self._diff else 1
+        self._wheel_cmd = (0.0, 0.0)
+        super().__init__(vehicle, physics_dt_s, method=method, **options)
+        lag = 0.0 if self._diff else self.steer_lag_s
+        self.params = nl.FourWheelParams(vehicle, wheel_inertia, lag, tyre or nl.TyreOptions())
+        self.wheel_names_ = self.params.wheel_names
+        self._names = nl.four_wheel_state_names(self.params)
+        self._n_x = len(self._names)
+        # State index of each driven wheel's spin (spin states follow the 8 body states).
+        spinning = [int(i) for i in self.params.spinning]
+        driven = [int(i) for i in self.params.driven]
+        self._spin_index = [8 + spinning.index(i) for i in driven] if wheel_inertia else []
+        n_drv = len(self.params.driven)
+        r = vehicle.wheel_radius_m
+        inertia = vehicle.wheel_inertia_kgm2 + vehicle.mass_kg * r * r / max(n_drv, 1)
+        bw = wheel_servo_bandwidth_radps
+        self._servo = (2.0 * bw * inertia, bw * bw * inertia)
+        load = self.params.load_static_n[self.params.driven]
+        self._torque_limit = vehicle.tyre_friction_coefficient * load * r
+
+    def _set_defaults(self, speed_mps: float) -> None:
+        super()._set_defaults(speed_mps)
+        w = speed_mps / self.vehicle.wheel_radius_m
+        self._wheel_cmd = (w, w)
+
+    def _set_command(self, command: Command) -> None:
+        if not self._diff:
+            super()._set_command(command)
+            return
+        if not isinstance(command, WheelSpeedCommand):
+            raise InputError(
+                "command",
+                "type",
+                "the diffdrive nonlinear4w plant needs a WheelSpeedCommand, got "
+                f"{type(command).__name__}",
+            )
+        self._wheel_cmd = (float(command.left_wheel_radps), float(command.right_wheel_radps))
+
+    def _state_names(self) -> tuple[str, ...]:
+        return self._names
+
+    def _initial_state(self, pose: Pose2D, speed_mps: float) -> np.ndarray:
+        x = _initial_body(pose, speed_mps, self._n_x)
+        for k, i in enumerate(self.params.spinning):
+            x[8 + k] = speed_mps / self.params.radius_m[i]
+        return x
+
+    def _torques(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Drive torque per driven wheel, and the controller states' derivatives."""
+        if not self._diff:
+            forces, d_int = self._drive(z)
+            radius = [w.radius_m for w in self._driven]
+            return np.multiply(forces, radius), np.array([d_int])
+        # Driven wheels of the diffdrive layout are (drive_left, drive_right).
+        err = np.array(self._wheel_cmd) - z[self._spin_index]
+        k_p, k_i = self._servo
+        raw = k_p * err + k_i * z[self._n_x :]
+        torque = np.clip(raw, -self._torque_limit, self._torque_limit)
+        # Stop integrating while saturated in the error's direction (anti-windup).
+        d_int = np.where((raw != torque) & (np.sign(err) == np.sign(raw)), 0.0, err)
+        return torque, d_int
+
+    def _input(self, torques: np.ndarray) -> np.ndarray:
+        return np.concatenate([self._steer_cmd, torques, self._disturbance])
+
+    def _rhs(self, t: float, z: np.ndarray) -> np.ndarray:
+        torques, d_aux = self._torques(z)
+        dx = nl.four_wheel(t, z[: self._n_x], self._input(torques), self.params)
+        return np.concatenate([dx, d_aux])
+
+    def _has_roll(self) -> bool:
+        return True
+
+    def _signals(self, t, z):
+        torques, _ = self._torques(z)
+        _, aux = nl._four_wheel_eval(z[: self._n_x], self._input(torques), self.params)
+        body = _body_signals(
+            z, aux["front_steer_rad"], aux["rear_steer_rad"], aux["lateral_accel_mps2"], True
+        )
+        return body, {s: aux[s] for s in WHEEL_SIGNALS}
+
+
+class LinearPlant(AnalyticPlant):
+    """Linear 3-DOF (4.41)-(4.43) or 2-DOF (4.44)-(4.45) model plus world-pose kinematics.
+
+    The lateral model is linearised at the speed given to ``reset`` (which
+    must be > 0) and the forward speed stays there: ``V_u`` is kept in the
+    state (layout as the nonlinear bicycles, ``V_u' = 0``) so that every plant
+    reports the same signals, and ``speed_mps`` or ``drive_torque_nm`` in a
+    command are ignored. The pose integrates
+    ``X' = V cos psi - V_w sin psi``, ``Y' = V sin psi + V_w cos psi``,
+    ``psi' = Omega`` without small-angle approximation. Per axle signals: the
+    linearised slip angles (4.39)-(4.40), ``C beta``, static loads (no forward
+    acceleration), rolling speed ``V / r``.
+    """
+
+    def __init__(self, vehicle: Vehicle, physics_dt_s: float, *, roll: bool, **options: Any):
+        _require_steered(vehicle, "linear3" if roll else "linear2")
+        self._roll = roll
+        super().__init__(vehicle, physics_dt_s, **options)
+        self.params = nl.BicycleParams(vehicle, self.steer_lag_s)
+        self._lat = slice(nl.I_VW, nl.I_PHI + 1 if roll else nl.I_OMEGA + 1)
+        self._i_steer = nl.I_PHI + 1 if roll else nl.I_OMEGA + 1
+        self._dist = lin.disturbance_matrix(vehicle, roll)
+        self._ab: tuple[np.ndarray, np.ndarray] | None = None
+
+    def _has_roll(self) -> bool:
+        return self._roll
+
+    def _state_names(self) -> tuple[str, ...]:
+        return nl.bicycle_state_names(self.params, self._roll)
+
+    def _initial_state(self, pose: Pose2D, speed_mps: float) -> np.ndarray:
+        if not (math.isfinite(speed_mps) and speed_mps > 0):
+            raise InputError(
+                "plant",
+                "speed_mps",
+                f"a linear plant is linearised at the reset speed, which must be > 0, "
+                f"got {speed_mps!r}",
+            )
+        self._ab = (lin.linear3 if self._roll else lin.linear2)(self.vehicle, speed_mps)
+        return _initial_body(pose, speed_mps, len(self._state_names()))
+
+    def _steer(self, z: np.ndarray) -> tuple[float, float]:
+        if self.steer_lag_s > 0:
+            return float(z[self._i_steer]), float(z[self._i_steer + 1])
+        return self._steer_cmd
+
+    def _lateral_rates(self, z: np.ndarray) -> np.ndarray:
+        a_mat, b_mat = self._ab
+        return a_mat @ z[self._lat] + b_mat @ self._steer(z) + self._dist @ self._disturbance
+
+    def _rhs(self, t: float, z: np.ndarray) -> np.ndarray:
+        psi, speed, vw = z[nl.I_PSI], z[nl.I_VU], z[nl.I_VW]
+        c, s = math.cos(psi), math.sin(psi)
+        dz = np.zeros_like(z)
+        dz[nl.I_X] = speed * c - vw * s
+        dz[nl.I_Y] = speed * s + vw * c
+        dz[nl.I_PSI] = z[nl.I_OMEGA]
+        dz[self._lat] = self._lateral_rates(z)
+        if self.steer_lag_s > 0:
+            d_f, d_r = self._steer(z)
+            tau = self.steer_lag_s
+            dz[self._i_steer] = (self._steer_cmd[0] - d_f) / tau
+            dz[self._i_steer + 1] = (self._steer_cmd[1] - d_r) / tau
+        return dz  # V_u and the (unused) speed-loop integral stay constant
+
+    def _signals(self, t, z):
+        v = self.vehicle
+        d_f, d_r = self._steer(z)
+        speed, vw, om = float(z[nl.I_VU]), float(z[nl.I_VW]), float(z[nl.I_OMEGA])
+        a_y = float(self._lateral_rates(z)[0]) + speed * om
+        body = _body_signals(z, d_f, d_r, a_y, self._roll)
+        a, b = v.cg_to_front_m, v.cg_to_rear_m
+        beta_f = d_f - (vw + a * om) / speed
+        beta_r = d_r - (vw - b * om) / speed
+        wheels = {
+            "wheel_speed_radps": (speed / v.wheel_radius_m,) * 2,
+            "wheel_load_n": _axle_loads(v, 0.0),
+            "slip_angle_rad": (beta_f, beta_r),
+            "lateral_force_n": (
+                v.cornering_stiffness_front_n_per_rad * beta_f,
+                v.cornering_stiffness_rear_n_per_rad * beta_r,
+            ),
+        }
+        return body, wheels
+
+
+# --- factories (see concic.plants.PLANT_KINDS) ------------------------------------
+
+
+def make_nonlinear3_plant(vehicle: Vehicle, physics_dt_s: float, **options: Any) -> BicyclePlant:
+    """Nonlinear bicycle 3-DOF with roll (4.26)-(4.33)."""
+    return BicyclePlant(vehicle, physics_dt_s, roll=True, **options)
+
+
+def make_nonlinear2_plant(vehicle: Vehicle, physics_dt_s: float, **options: Any) -> BicyclePlant:
+    """Nonlinear bicycle 2-DOF (4.34)-(4.36)."""
+    return BicyclePlant(vehicle, physics_dt_s, roll=False, **options)
+
+
+def make_nonlinear4w_plant(vehicle: Vehicle, physics_dt_s: float, **options: Any) -> FourWheelPlant:
+    """Four-wheel model, with wheel inertia (4.1)-(4.21) unless ``wheel_inertia=False``."""
+    return FourWheelPlant(vehicle, physics_dt_s, **options)
+
+
+def make_linear3_plant(vehicle: Vehicle, physics_dt_s: float, **options: Any) -> LinearPlant:
+    """Linear 3-DOF with roll (4.41)-(4.43) at the reset speed, plus world pose."""
+    return LinearPlant(vehicle, physics_dt_s, roll=True, **options)
+
+
+def make_linear2_plant(vehicle: Vehicle, physics_dt_s: float, **options: Any) -> LinearPlant:
+    """Linear 2-DOF (4.44)-(4.45) at the reset speed, plus world pose."""
+    return LinearPlant(vehicle, physics_dt_s, roll=False, **options)
+
+
+def make_kinematic_plant(vehicle: Vehicle, physics_dt_s: float, **options: Any) -> AnalyticPlant:
+    """Kinematic plant of the vehicle's layout (differential drive or steered)."""
+    if vehicle.layout is Layout.DIFFDRIVE:
+        return DiffDriveKinematicPlant(vehicle, physics_dt_s, **options)
+    return KinematicPlant(vehicle, physics_dt_s, **options)

@@ -1,0 +1,1 @@
+"""MuJoCo plant: Vehicle -> MJCF builder (model, compose), tyre-force kernel (tyres), plant."""

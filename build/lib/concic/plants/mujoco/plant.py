@@ -1,0 +1,679 @@
+"""The MuJoCo vehicle behind the ``concic.core.types.Plant`` protocol.
+
+One ``step(command, n_steps)`` runs a compiled loop (numba calling
+``mj_step1`` / ``mj_step2`` of the very ``libmujoco`` the Python bindings
+use): per physics step, ``mj_step1`` (positions, velocities), the speed loop
+and the tyre kernel (``concic.plants.mujoco.tyres``) writing ``xfrc_applied``, then
+``mj_step2`` (actuation, constraints, integration), then the checks and the
+signal row. No process-global ``mjcb_*`` callback is installed, so other
+MuJoCo users in the process (viewer, batch, rollout) are unaffected.
+
+Commands, as in ``concic.plants.analytic.plant``:
+
+* ``SteerCommand``: steering angles clipped to +/- ``max_steer_rad`` go to
+  position actuators behind MuJoCo's exact first-order filter with the
+  vehicle's ``steer_lag_s`` (the steering servo adds about 2 ms); an axle the
+  layout does not steer ignores its command. ``speed_mps`` feeds a PI speed
+  loop on V_u (rolling-resistance feed-forward, force limited to mu M g,
+  shared equally by the driven wheels as drive torque); ``drive_torque_nm``
+  gives one torque per driven wheel (``Vehicle.wheels()`` order).
+* ``WheelSpeedCommand`` (diffdrive): a PI loop per drive wheel on its spin rate.
+
+Signals: pose, V_u, V_w (the base origin, i.e. the CG at zero roll, in the
+yaw frame), Omega, roll (the roll hinge angle), steer angles (joint angles),
+lateral acceleration (IMU accelerometer, W axis); per wheel (all contacts,
+``Vehicle.wheels()`` order) spin rate, normal load, slip angle and lateral
+tyre force of that step.
+
+Errors: a MuJoCo warning raised during the step (e.g. ``mjWARN_BADQACC``,
+after which MuJoCo resets the data), a non-finite state, a body speed beyond
+``100 * max_speed_mps``, a roll beyond 90 degrees or a base tilted more than
+60 degrees from upright (tipped over) raise
+``SimulationError`` with the time of the failing step and the reason.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import logging
+import math
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numba
+import numpy as np
+
+from concic.core.errors import InputError, SimulationError
+from concic.core.types import (
+    BODY_SIGNALS,
+    Command,
+    Pose2D,
+    SteerCommand,
+    VehicleState,
+    WheelSpeedCommand,
+    signal_names,
+)
+from concic.plants.mujoco import tyres as ty
+from concic.plants.mujoco.model import compile_model, max_drive_torque_nm
+from concic.vehicles import Axle, Layout, Vehicle
+
+
+def _libmujoco() -> ctypes.CDLL:
+    """The libmujoco the bindings loaded (same file, so dlopen returns the same instance)."""
+    here = Path(mujoco.__file__).parent
+    exact = here / f"libmujoco.so.{mujoco.__version__}"
+    candidates = [exact] if exact.exists() else sorted(here.glob("libmujoco.so*"))
+    if not candidates:
+        raise ImportError(f"no libmujoco shared library next to {mujoco.__file__}")
+    return ctypes.CDLL(str(candidates[0]))
+
+
+_LIB = _libmujoco()
+_mj_step1 = _LIB.mj_step1
+_mj_step1.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
+_mj_step1.restype = None
+_mj_step2 = _LIB.mj_step2
+_mj_step2.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
+_mj_step2.restype = None
+
+# MuJoCo's own warning handler prints to stdout and appends to MUJOCO_LOG.TXT in the working
+# folder (it would corrupt `concic run --json` and litter a user's folder); the plant reports
+# every warning itself as a SimulationError. Routed to logging instead, as dm-control's handler
+# did while the plant was built on dm-control's Physics.
+_LOG = logging.getLogger(__name__)
+
+
+def _log_mujoco_warning(message: str) -> None:
+    _LOG.warning("MuJoCo: %s", message)
+
+
+mujoco.set_mju_user_warning(_log_mujoco_warning)
+
+WARNING_NAMES = tuple(k for k in mujoco.mjtWarning.__members__ if k != "mjNWARNING")
+
+# Integer table of body addresses (B_*), control table (C_*), loop state (Z_*).
+(
+    B_BASE,
+    B_QPOS_FREE,
+    B_QVEL_FREE,
+    B_ROLL_Q,
+    B_ROLL_V,
+    B_FSTEER_Q,
+    B_RSTEER_Q,
+    B_ACCEL,
+    B_TYRES,
+) = range(9)
+N_B = 9
+(
+    C_MODE,
+    C_SPEED_REF,
+    C_KP,
+    C_KI,
+    C_FF,
+    C_FLIMIT,
+    C_MASS,
+    C_DIST_FY,
+    C_DIST_MZ,
+    C_WREF_L,
+    C_WREF_R,
+    C_WKP,
+    C_WKI,
+    C_SPEED_MAX,
+) = range(14)
+N_C = 14
+MODE_SPEED, MODE_TORQUE, MODE_WHEEL_SPEED, MODE_FREE = range(4)
+Z_INT_SPEED, Z_INT_WL, Z_INT_WR = range(3)
+N_Z = 3
+STATUS_OK, STATUS_WARNING, STATUS_NONFINITE, STATUS_SPEED, STATUS_ROLL, STATUS_TIPPED = range(6)
+TIP_COS = 0.5  # base z axis more than 60 degrees from vertical: the vehicle tipped over
+N_BODY_SIGNALS = len(BODY_SIGNALS)  # _body_signals writes them in this order
+
+
+# mjData's leading fields up to ``warning`` (mujoco/include/mujoco/mjdata.h), to locate the
+# warning counters; the layout is verified against the bindings before use.
+_MJDATA_HEAD = [
+    ("narena", ctypes.c_int64),
+    ("nbuffer", ctypes.c_int64),
+    ("nplugin", ctypes.c_int),
+    ("pstack", ctypes.c_size_t),
+    ("pbase", ctypes.c_size_t),
+    ("parena", ctypes.c_size_t),
+    ("threadpool", ctypes.c_size_t),
+    ("threadlock", ctypes.c_bool),
+    ("maxuse_stack", ctypes.c_int64),
+    ("maxuse_arena", ctypes.c_int64),
+    ("maxuse_con", ctypes.c_int),
+    ("maxuse_efc", ctypes.c_int),
+]
+_MJ_NISLAND, _MJ_NSOLVER = 20, 200
+
+
+def _warning_counters(data: mujoco.MjData) -> np.ndarray:
+    """An int32 view (mjNWARNING, 2) = (lastinfo, number) of ``data.warning``, verified."""
+
+    class SolverStat(ctypes.Structure):
+        _fields_ = [
+            ("improvement", ctypes.c_double),
+            ("gradient", ctypes.c_double),
+            ("lineslope", ctypes.c_double),
+            ("nactive", ctypes.c_int),
+            ("nchange", ctypes.c_int),
+            ("neval", ctypes.c_int),
+            ("nupdate", ctypes.c_int),
+        ]
+
+    n_warn = len(WARNING_NAMES)
+
+    class Head(ctypes.Structure):
+        _fields_ = [
+            *_MJDATA_HEAD,
+            ("solver", SolverStat * (_MJ_NISLAND * _MJ_NSOLVER)),
+            ("solver_niter", ctypes.c_int * _MJ_NISLAND),
+            ("solver_nnz", ctypes.c_int * _MJ_NISLAND),
+            ("solver_fwdinv", ctypes.c_double * 2),
+            ("warning", ctypes.c_int32 * (2 * n_warn)),
+        ]
+
+    view = np.ctypeslib.as_array(Head.from_address(data._address).warning).reshape(n_warn, 2)
+    saved = [(w.lastinfo, w.number) for w in data.warning]
+    for j in range(n_warn):
+        data.warning[j].lastinfo = 1000 + j
+        data.warning[j].number = 2000 + j
+    ok = all(view[j, 0] == 1000 + j and view[j, 1] == 2000 + j for j in range(n_warn))
+    for j, (info, number) in enumerate(saved):
+        data.warning[j].lastinfo = info
+        data.warning[j].number = number
+    if not ok:
+        raise RuntimeError("mjData layout differs from this mujoco version's header")
+    return view
+
+
+@numba.njit(cache=True)
+def _body_signals(btab, qpos, qvel, sensordata, row):
+    """The BODY_SIGNALS of the state after ``mj_step2`` (from qpos/qvel, not the stale xpos)."""
+    a = btab[B_QPOS_FREE]
+    v = btab[B_QVEL_FREE]
+    qw, qx, qy, qz = qpos[a + 3], qpos[a + 4], qpos[a + 5], qpos[a + 6]
+    r00 = 1.0 - 2.0 * (qy * qy + qz * qz)
+    r10 = 2.0 * (qx * qy + qw * qz)
+    r20 = 2.0 * (qx * qz - qw * qy)
+    r21 = 2.0 * (qy * qz + qw * qx)
+    r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
+    yaw = math.atan2(r10, r00)
+    c, s = math.cos(yaw), math.sin(yaw)
+    vx, vy = qvel[v], qvel[v + 1]
+    row[0] = qpos[a]
+    row[1] = qpos[a + 1]
+    row[2] = yaw
+    row[3] = vx * c + vy * s
+    row[4] = -vx * s + vy * c
+    row[5] = r20 * qvel[v + 3] + r21 * qvel[v + 4] + r22 * qvel[v + 5]
+    row[6] = qpos[btab[B_ROLL_Q]]
+    row[7] = qvel[btab[B_ROLL_V]]
+    row[8] = qpos[btab[B_FSTEER_Q]] if btab[B_FSTEER_Q] >= 0 else 0.0
+    row[9] = qpos[btab[B_RSTEER_Q]] if btab[B_RSTEER_Q] >= 0 else 0.0
+    row[10] = sensordata[btab[B_ACCEL] + 1]
+
+
+@numba.njit(cache=True)
+def _controls(itab, ftab, btab, ctl, z, qpos, qvel, ctrl, dt):
+    """Speed loop (PI on V_u) or wheel-speed loops writing the drive actuators' ctrl."""
+    mode = int(ctl[C_MODE])
+    if mode == MODE_SPEED:
+        a = btab[B_QPOS_FREE]
+        v = btab[B_QVEL_FREE]
+        qw, qz = qpos[a + 3], qpos[a + 6]
+        qx, qy = qpos[a + 4], qpos[a + 5]
+        yaw = math.atan2(2.0 * (qx * qy + qw * qz), 1.0 - 2.0 * (qy * qy + qz * qz))
+        v_u = qvel[v] * math.cos(yaw) + qvel[v + 1] * math.sin(yaw)
+        err = ctl[C_SPEED_REF] - v_u
+        raw = ctl[C_FF] + ctl[C_MASS] * (ctl[C_KP] * err + ctl[C_KI] * z[Z_INT_SPEED])
+        lim = ctl[C_FLIMIT]
+        if raw > lim:
+            force = lim
+            z[Z_INT_SPEED] += min(err, 0.0) * dt
+        elif raw < -lim:
+            force = -lim
+            z[Z_INT_SPEED] += max(err, 0.0) * dt
+        else:
+            force = raw
+            z[Z_INT_SPEED] += err * dt
+        n_driven = 0
+        for i in range(itab.shape[0]):
+            if itab[i, ty.I_ACTUATOR] >= 0:
+                n_driven += 1
+        for i in range(itab.shape[0]):
+            act = itab[i, ty.I_ACTUATOR]
+            if act >= 0:
+                ctrl[act] = force / n_driven * ftab[i, ty.F_RADIUS]
+    elif mode == MODE_WHEEL_SPEED:
+        k = 0
+        for i in range(itab.shape[0]):
+            act = itab[i, ty.I_ACTUATOR]
+            if act < 0:
+                continue
+            ref = ctl[C_WREF_L] if k == 0 else ctl[C_WREF_R]
+            err = ref - qvel[itab[i, ty.I_SPIN_DOF]]
+            zi = Z_INT_WL + k
+            lim = ftab[i, ty.F_TORQUE_LIMIT]
+            raw = ctl[C_WKP] * err + ctl[C_WKI] * z[zi]
+            if raw > lim:
+                ctrl[act] = lim
+                z[zi] += min(err, 0.0) * dt
+            elif raw < -lim:
+                ctrl[act] = -lim
+                z[zi] += max(err, 0.0) * dt
+            else:
+                ctrl[act] = raw
+                z[zi] += err * dt
+            k += 1
+
+
+@numba.njit(cache=True)
+def _disturbance(btab, ctl, qpos, xpos, xipos, xfrc):
+    """Body-frame lateral force at the CG (the base origin) and yaw moment, on the base."""
+    b = btab[B_BASE]
+    a = btab[B_QPOS_FREE]
+    qw, qz = qpos[a + 3], qpos[a + 6]
+    qx, qy = qpos[a + 4], qpos[a + 5]
+    yaw = math.atan2(2.0 * (qx * qy + qw * qz), 1.0 - 2.0 * (qy * qy + qz * qz))
+    fy = ctl[C_DIST_FY]
+    fx_w = -fy * math.sin(yaw)
+    fy_w = fy * math.cos(yaw)
+    # xfrc acts at the base's own centre of mass; shift the force to the base origin
+    rx = xpos[b, 0] - xipos[b, 0]
+    ry = xpos[b, 1] - xipos[b, 1]
+    rz = xpos[b, 2] - xipos[b, 2]
+    xfrc[b, 0] = fx_w
+    xfrc[b, 1] = fy_w
+    xfrc[b, 2] = 0.0
+    xfrc[b, 3] = -rz * fy_w
+    xfrc[b, 4] = rz * fx_w
+    xfrc[b, 5] = rx * fy_w - ry * fx_w + ctl[C_DIST_MZ]
+
+
+# not cached: numba cannot cache a function that calls ctypes functions (about 2 s to compile)
+@numba.njit(cache=False)
+def _run(
+    n_steps,
+    model_ptr,
+    data_ptr,
+    itab,
+    ftab,
+    s,
+    btab,
+    ctl,
+    z,
+    qpos,
+    qvel,
+    ctrl,
+    sensordata,
+    xpos,
+    xipos,
+    xmat,
+    cvel,
+    subtree_com,
+    xfrc,
+    warn,
+    wout,
+    out,
+    write_out,
+):
+    """``n_steps`` physics steps; returns (steps done, status) and fills ``out`` rows."""
+    n_warn = warn.shape[0]
+    warn0 = np.empty(n_warn, dtype=np.int32)
+    for j in range(n_warn):
+        warn0[j] = warn[j, 1]
+    nw = itab.shape[0]
+    row = np.empty(N_BODY_SIGNALS)
+    tyres_on = btab[B_TYRES] != 0
+    dt = s[ty.S_DT]
+    for k in range(n_steps):
+        _mj_step1(model_ptr, data_ptr)
+        _controls(itab, ftab, btab, ctl, z, qpos, qvel, ctrl, dt)
+        if tyres_on:
+            ty.apply_tyre_forces(
+                itab, ftab, s, xipos, xmat, cvel, subtree_com, qvel, ctrl, sensordata, xfrc, wout
+            )
+        _disturbance(btab, ctl, qpos, xpos, xipos, xfrc)
+        _mj_step2(model_ptr, data_ptr)
+        for j in range(n_warn):
+            if warn[j, 1] != warn0[j]:
+                return k, STATUS_WARNING + 10 * j
+        for j in range(qvel.shape[0]):
+            if not math.isfinite(qvel[j]):
+                return k, STATUS_NONFINITE
+        for j in range(qpos.shape[0]):
+            if not math.isfinite(qpos[j]):
+                return k, STATUS_NONFINITE
+        _body_signals(btab, qpos, qvel, sensordata, row)
+        if math.hypot(row[3], row[4]) > ctl[C_SPEED_MAX]:
+            return k, STATUS_SPEED
+        if abs(row[6]) > 0.5 * math.pi:
+            return k, STATUS_ROLL
+        a = btab[B_QPOS_FREE]
+        qx, qy = qpos[a + 4], qpos[a + 5]
+        if 1.0 - 2.0 * (qx * qx + qy * qy) < TIP_COS:
+            return k, STATUS_TIPPED
+        if write_out:
+            for j in range(N_BODY_SIGNALS):
+                out[k, j] = row[j]
+            base = N_BODY_SIGNALS
+            for i in range(nw):
+                out[k, base + i] = qvel[itab[i, ty.I_SPIN_DOF]]
+                out[k, base + nw + i] = wout[i, ty.O_LOAD]
+                out[k, base + 2 * nw + i] = wout[i, ty.O_SLIP]
+                out[k, base + 3 * nw + i] = wout[i, ty.O_FY]
+    return n_steps, STATUS_OK
+
+
+def _yaw_quat(yaw: float) -> np.ndarray:
+    return np.array([math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw)])
+
+
+class MujocoPlant:
+    """CONCIC III (or the tricycle / diffdrive layout) simulated in MuJoCo with tyre forces.
+
+    Options: ``tyre`` (``TyreModel``: saturation, low-speed floors),
+    ``tyre_forces=False`` (frictionless and no tyre forces: the bare model, for
+    benchmarks), ``steer_lag=False`` (no steering filter),
+    ``speed_loop_bandwidth_radps`` (4, as the analytical plants),
+    ``wheel_speed_bandwidth_radps`` (diffdrive wheel loops, 20).
+    """
+
+    def __init__(
+        self,
+        vehicle: Vehicle,
+        physics_dt_s: float = 0.001,
+        *,
+        tyre: ty.TyreModel | None = None,
+        tyre_forces: bool = True,
+        steer_lag: bool = True,
+        speed_loop_bandwidth_radps: float = 4.0,
+        wheel_speed_bandwidth_radps: float = 20.0,
+    ) -> None:
+        for name, value in (
+            ("speed_loop_bandwidth_radps", speed_loop_bandwidth_radps),
+            ("wheel_speed_bandwidth_radps", wheel_speed_bandwidth_radps),
+        ):
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise InputError("plant", name, f"must be a finite number > 0, got {value!r}")
+        self.vehicle = vehicle
+        self.tyre = tyre or ty.TyreModel()
+        sim_vehicle = vehicle if steer_lag else vehicle.replace(steer_lag_s=0.0)
+        model, self.designs = compile_model(sim_vehicle, physics_dt_s)
+        self._dt = float(physics_dt_s)
+        # the plain bindings: dm-control (PyMJCF) is only needed to re-compose the MJCF files
+        self.model: mujoco.MjModel = model
+        self.data = mujoco.MjData(model)
+        self._wheel_names = tuple(w.name for w in vehicle.wheels())
+        self._signal_names = signal_names(self._wheel_names)
+        self._build_tables(tyre_forces, speed_loop_bandwidth_radps, wheel_speed_bandwidth_radps)
+        self._warn = _warning_counters(self.data)
+        self._wout = np.zeros((len(self._wheel_names), ty.N_OCOLS))
+        self._empty_out = np.zeros((1, len(self._signal_names)))
+        self._steps = 0
+        self.reset(Pose2D(), 0.0)
+
+    # --- set-up ----------------------------------------------------------------
+    def _build_tables(self, tyre_forces: bool, speed_bw: float, wheel_bw: float) -> None:
+        v, m = self.vehicle, self.model
+        n = len(self.designs)
+        itab = np.zeros((n, ty.N_ICOLS), dtype=np.int64)
+        ftab = np.zeros((n, ty.N_FCOLS))
+        m_total = v.mass_kg
+        t_max = max_drive_torque_nm(v)
+        for i, wd in enumerate(self.designs):
+            p, w = wd.parts, wd.spec
+            wb = m.body(p.wheel_body).id
+            dof = int(m.joint(p.spin_joint).dofadr[0])
+            itab[i] = (
+                wb,
+                m.body(p.carrier_body).id,
+                dof,
+                int(m.sensor(p.load_sensor).adr[0]),
+                m.actuator(p.spin_joint).id if w.driven else -1,
+                int(m.body_rootid[wb]),
+            )
+            j_spin = float(m.body_inertia[wb][1] + m.dof_armature[dof])
+            rho2 = wd.contact_x_m**2 + wd.contact_y_m**2
+            inv_m = 1.0 / m_total + rho2 / v.yaw_inertia_kgm2
+            if w.caster and v.caster_trail_m > 0:
+                inv_m += v.caster_trail_m**2 / wd.swivel_inertia_kgm2
+            ftab[i] = (
+                w.radius_m,
+                w.cornering_stiffness_n_per_rad,
+                self.tyre.longitudinal_stiffness_ratio * w.cornering_stiffness_n_per_rad,
+                j_spin,
+                0.5 / inv_m,
+                self.tyre.load_floor_fraction * v.weight_n,
+                t_max if w.driven else 0.0,
+            )
+        self._itab, self._ftab = itab, ftab
+        self._scalars = self.tyre.scalars(
+            v.rolling_resistance, v.tyre_friction_coefficient, self._dt
+        )
+
+        def qadr(joint: str | None) -> int:
+            return int(m.joint(joint).qposadr[0]) if joint else -1
+
+        steer = {
+            wd.spec.steered: wd.parts.steer_joint for wd in self.designs if wd.parts.steer_joint
+        }
+        btab = np.zeros(N_B, dtype=np.int64)
+        btab[B_BASE] = m.body("base").id
+        btab[B_QPOS_FREE] = qadr("base")
+        btab[B_QVEL_FREE] = int(m.joint("base").dofadr[0])
+        btab[B_ROLL_Q] = qadr("roll")
+        btab[B_ROLL_V] = int(m.joint("roll").dofadr[0])
+        btab[B_FSTEER_Q] = qadr(steer.get(Axle.FRONT))
+        btab[B_RSTEER_Q] = qadr(steer.get(Axle.REAR))
+        btab[B_ACCEL] = int(m.sensor("imu_accel").adr[0])
+        btab[B_TYRES] = 1 if tyre_forces else 0
+        self._btab = btab
+        self._steer_act = {
+            axle: m.actuator(joint).id for axle, joint in steer.items() if axle is not None
+        }
+        self._driven = [i for i, wd in enumerate(self.designs) if wd.spec.driven]
+        ctl = np.zeros(N_C)
+        ctl[C_KP] = 2.0 * speed_bw
+        ctl[C_KI] = speed_bw**2
+        ctl[C_FF] = v.rolling_resistance * v.weight_n
+        ctl[C_FLIMIT] = v.tyre_friction_coefficient * v.weight_n
+        ctl[C_MASS] = v.mass_kg
+        # wheel loop: the inertia a drive wheel sees is about J + (M/2) r^2 (half the vehicle)
+        j_seen = v.wheel_inertia_kgm2 + 0.5 * v.mass_kg * v.wheel_radius_m**2
+        ctl[C_WKP] = 2.0 * wheel_bw * j_seen
+        ctl[C_WKI] = wheel_bw**2 * j_seen
+        ctl[C_SPEED_MAX] = 100.0 * v.max_speed_mps
+        if not tyre_forces:
+            ctl[C_MODE] = MODE_FREE
+        self._ctl = ctl
+        self._z = np.zeros(N_Z)
+        self._tyre_forces = tyre_forces
+        if not tyre_forces:
+            # the bare model: nothing but the normal contact and the actuators
+            self._scalars[ty.S_FR] = 0.0
+
+    # --- Plant protocol ----------------------------------------------------------
+    @property
+    def physics_dt_s(self) -> float:
+        return self._dt
+
+    @property
+    def wheel_names(self) -> tuple[str, ...]:
+        return self._wheel_names
+
+    @property
+    def signal_names(self) -> tuple[str, ...]:
+        return self._signal_names
+
+    @property
+    def time_s(self) -> float:
+        return self._steps * self._dt
+
+    def set_disturbance(self, lateral_force_n: float = 0.0, yaw_moment_nm: float = 0.0) -> None:
+        self._ctl[C_DIST_FY] = float(lateral_force_n)
+        self._ctl[C_DIST_MZ] = float(yaw_moment_nm)
+
+    def reset(self, pose: Pose2D, speed_mps: float) -> VehicleState:
+        """Settled ``home`` posture at ``pose``, rolling at ``speed_mps`` along its heading."""
+        m, d = self.model, self.data
+        mujoco.mj_resetDataKeyframe(m, d, m.key("home").id)
+        speed = float(speed_mps)
+        base = d.joint("base")
+        base.qpos[0:2] = pose.x_m, pose.y_m
+        # turn the settled posture (it keeps its static pitch and roll) to the pose's heading
+        settled = base.qpos[3:7].copy()
+        turned = np.zeros(4)
+        mujoco.mju_mulQuat(turned, _yaw_quat(pose.yaw_rad), settled)
+        base.qpos[3:7] = turned
+        base.qvel[0:2] = speed * math.cos(pose.yaw_rad), speed * math.sin(pose.yaw_rad)
+        for wd in self.designs:
+            d.joint(wd.parts.spin_joint).qvel[0] = speed / wd.spec.radius_m
+        d.ctrl[:] = 0.0
+        d.act[:] = 0.0
+        d.xfrc_applied[:] = 0.0
+        self._z[:] = 0.0
+        self._steps = 0
+        if self._tyre_forces:
+            if self.vehicle.layout is Layout.DIFFDRIVE:
+                self._ctl[C_MODE] = MODE_WHEEL_SPEED
+                w = speed / self.vehicle.wheel_radius_m
+                self._ctl[C_WREF_L] = self._ctl[C_WREF_R] = w
+            else:
+                self._ctl[C_MODE] = MODE_SPEED
+                self._ctl[C_SPEED_REF] = speed
+        mujoco.mj_forward(m, d)
+        self._wout[:] = 0.0
+        self._wout[:, ty.O_LOAD] = [d.sensordata[i] for i in self._itab[:, ty.I_TOUCH_ADR]]
+        return self._state()
+
+    def step(
+        self, command: Command, n_steps: int = 1, out: np.ndarray | None = None
+    ) -> VehicleState:
+        if not (isinstance(n_steps, int | np.integer) and n_steps >= 1):
+            raise InputError("plant", "n_steps", f"must be an integer >= 1, got {n_steps!r}")
+        self._set_command(command)
+        write = out is not None
+        if write and out.shape != (n_steps, len(self._signal_names)):
+            raise InputError(
+                "plant",
+                "out",
+                f"must have shape ({n_steps}, {len(self._signal_names)}), got {out.shape}",
+            )
+        d = self.data
+        t0 = self.time_s
+        done, status = _run(
+            int(n_steps),
+            self.model._address,
+            d._address,
+            self._itab,
+            self._ftab,
+            self._scalars,
+            self._btab,
+            self._ctl,
+            self._z,
+            d.qpos,
+            d.qvel,
+            d.ctrl,
+            d.sensordata,
+            d.xpos,
+            d.xipos,
+            d.xmat,
+            d.cvel,
+            d.subtree_com,
+            d.xfrc_applied,
+            self._warn,
+            self._wout,
+            out if write else self._empty_out,
+            write,
+        )
+        self._steps += done + (1 if status != STATUS_OK else 0)
+        if status != STATUS_OK:
+            raise SimulationError(t0 + (done + 1) * self._dt, self._reason(status, done))
+        return self._state()
+
+    # --- internals ------------------------------------------------------------------
+    def _reason(self, status: int, done: int) -> str:
+        if status % 10 == STATUS_WARNING:
+            j = status // 10
+            info = int(self._warn[j, 0])
+            detail = f" at DOF {info}" if "BADQ" in WARNING_NAMES[j] else f" (info {info})"
+            return f"MuJoCo warning {WARNING_NAMES[j]}{detail}"
+        return {
+            STATUS_NONFINITE: "non-finite state (qpos or qvel)",
+            STATUS_SPEED: f"body speed beyond {self._ctl[C_SPEED_MAX]:g} m/s",
+            STATUS_ROLL: "roll angle beyond 90 degrees: the body rolled over",
+            STATUS_TIPPED: "base tilted beyond 60 degrees: the vehicle tipped over",
+        }[status]
+
+    def _set_command(self, command: Command) -> None:
+        v = self.vehicle
+        ctrl = self.data.ctrl
+        if v.layout is Layout.DIFFDRIVE:
+            if not isinstance(command, WheelSpeedCommand):
+                raise InputError(
+                    "command",
+                    "type",
+                    f"the diffdrive MuJoCo plant needs a WheelSpeedCommand, got "
+                    f"{type(command).__name__}",
+                )
+            self._ctl[C_WREF_L] = float(command.left_wheel_radps)
+            self._ctl[C_WREF_R] = float(command.right_wheel_radps)
+            if self._tyre_forces:
+                self._ctl[C_MODE] = MODE_WHEEL_SPEED
+            return
+        if not isinstance(command, SteerCommand):
+            raise InputError(
+                "command",
+                "type",
+                f"the MuJoCo plant for layout {v.layout} needs a SteerCommand, got "
+                f"{type(command).__name__}",
+            )
+        lim = v.max_steer_rad
+        for axle, value in (
+            (Axle.FRONT, command.front_steer_rad),
+            (Axle.REAR, command.rear_steer_rad),
+        ):
+            if axle in self._steer_act:
+                ctrl[self._steer_act[axle]] = min(max(float(value), -lim), lim)
+        if command.drive_torque_nm is not None:
+            torques = tuple(command.drive_torque_nm)
+            if len(torques) != len(self._driven):
+                raise InputError(
+                    "command",
+                    "drive_torque_nm",
+                    f"needs {len(self._driven)} torques (driven wheels "
+                    f"{', '.join(self._wheel_names[i] for i in self._driven)}), got {len(torques)}",
+                )
+            for i, t in zip(self._driven, torques, strict=True):
+                ctrl[self._itab[i, ty.I_ACTUATOR]] = float(t)
+            self._ctl[C_MODE] = MODE_TORQUE
+        elif command.speed_mps is not None:
+            self._ctl[C_SPEED_REF] = float(command.speed_mps)
+            if self._tyre_forces:
+                self._ctl[C_MODE] = MODE_SPEED
+        # neither given: keep the previous speed reference or torques
+
+    def _state(self) -> VehicleState:
+        row = np.empty(N_BODY_SIGNALS)
+        d = self.data
+        _body_signals(self._btab, d.qpos, d.qvel, d.sensordata, row)
+        spin = tuple(float(d.qvel[i]) for i in self._itab[:, ty.I_SPIN_DOF])
+        w = self._wout
+        return VehicleState(
+            time_s=self.time_s,
+            wheel_names=self._wheel_names,
+            wheel_speed_radps=spin,
+            wheel_load_n=tuple(float(x) for x in w[:, ty.O_LOAD]),
+            slip_angle_rad=tuple(float(x) for x in w[:, ty.O_SLIP]),
+            lateral_force_n=tuple(float(x) for x in w[:, ty.O_FY]),
+            **{k: float(x) for k, x in zip(BODY_SIGNALS, row, strict=True)},
+        )
+
+
+def make_mujoco_plant(vehicle: Vehicle, physics_dt_s: float = 0.001, **options: Any) -> MujocoPlant:
+    """The MuJoCo testbed plant (see ``concic.plants.PLANT_KINDS``)."""
+    return MujocoPlant(vehicle, physics_dt_s, **options)

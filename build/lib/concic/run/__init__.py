@@ -1,0 +1,1 @@
+"""Run layer: scenario files, the closed loop that owns time, scenario inputs and metrics."""

@@ -1,0 +1,527 @@
+"""Run a scenario: plant, path, controller, disturbances, sensors; arrays, recording, summary.
+
+Python API (for notebooks)::
+
+    from concic.run.runner import run_scenario
+    result = run_scenario("scenarios/fig7_7_nonlinear.toml")     # arrays only
+    result = run_scenario(scenario, out_dir="runs")               # + DIR/<name>/<timestamp>/
+    result.time_s, result.signal("x_m"), result.offset_m, result.summary
+
+The loop is the closed loop of ``concic.run.closed_loop`` (observe, command, hold
+for a whole number of physics steps) with what a scenario adds around it:
+the speed reference, external forces, a steering misalignment, noisy, biased
+and delayed measurements of the path errors (``concic.run.inputs``),
+termination and recording (series layout: ``concic.run.series``). The summary's
+metrics are ``concic.run.metrics``, its provenance ``concic.io.provenance``.
+Everything random comes from ``numpy.random.default_rng(scenario.seed)``: the
+same scenario and seed give the same numbers.
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+import sys
+import time
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from concic.core.errors import InputError, SimulationError
+from concic.core.types import Observation, SteerCommand, signal_names, state_to_row
+from concic.io.provenance import git_revision
+from concic.paths.projection import project_rows
+from concic.run.inputs import ErrorSensor, ScenarioController, SpeedReference, disturbance_at
+from concic.run.metrics import summarize, travelled_m
+from concic.run.result import RunResult
+from concic.run.scenario import Scenario, build_path, load_scenario
+from concic.run.series import series_columns
+
+# simulated seconds between recording flushes: each send_columns call has a fixed cost, so
+# fewer, larger blocks are cheaper; Ctrl-C and failures still flush everything, only a hard
+# kill loses up to this much of the recording
+FLUSH_EVERY_S = 15.0
+
+
+# --- the loop ---------------------------------------------------------------------------
+
+
+def plant_available(kind: str) -> bool:
+    """Whether the plant kind's module is importable here (the MuJoCo plant may be absent)."""
+    import importlib.util
+
+    from concic.plants import PLANT_KINDS
+
+    module_name, factory = PLANT_KINDS[kind]
+    try:
+        spec = importlib.util.find_spec(module_name)
+    except ImportError:
+        return False
+    if spec is None:
+        return False
+    module = importlib.import_module(module_name)
+    return hasattr(module, factory)
+
+
+def make_scenario_plant(scenario: Scenario) -> Any:
+    """The scenario's plant; a plant that cannot be built is the scenario's refusal."""
+    from concic.plants import PLANT_KINDS, make_plant
+
+    options = dict(scenario.plant_options)
+    if not plant_available(scenario.plant):
+        available = [k for k in PLANT_KINDS if k != scenario.plant and plant_available(k)]
+        raise InputError(
+            scenario.source,
+            "plant",
+            f"{scenario.plant!r} is not available in this install; available: "
+            + ", ".join(available),
+        )
+    try:
+        return make_plant(
+            scenario.plant, scenario.vehicle, scenario.simulation.physics_dt_s, **options
+        )
+    except InputError as err:
+        field_name = f"plant_options.{err.field}" if err.field in options else "plant"
+        raise InputError(scenario.source, field_name, err.message) from None
+    except TypeError as err:  # an option the plant does not take
+        raise InputError(scenario.source, "plant_options", str(err).splitlines()[0]) from None
+
+
+def _load_controller(scenario: Scenario) -> Any:
+    from concic.controllers import resolve_controller
+
+    return resolve_controller(scenario.controller.name, dict(scenario.controller.params))
+
+
+class _Progress:
+    """A one-line progress bar on a terminal (stderr), silent otherwise."""
+
+    def __init__(self, total_s: float, enabled: bool) -> None:
+        self.total = total_s
+        self.enabled = enabled
+        self._last = 0.0
+
+    def update(self, t_s: float) -> None:
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        if now - self._last < 0.2:
+            return
+        self._last = now
+        frac = min(1.0, t_s / self.total)
+        bar = "#" * int(30 * frac)
+        sys.stderr.write(f"\r  [{bar:<30}] {t_s:6.2f}/{self.total:.2f} s")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            sys.stderr.write("\r" + " " * 60 + "\r")
+            sys.stderr.flush()
+
+
+class _RunBuffers:
+    """Preallocated arrays of a run, filled block by block from the closed loop's hooks."""
+
+    def __init__(
+        self, n_ctrl: int, n_sub: int, names: tuple[str, ...], dt: float, wheel_commanded: bool
+    ) -> None:
+        self.wheel_commanded = wheel_commanded
+        n_rows = n_ctrl * n_sub + 1
+        self.n_sub = n_sub
+        self.names = names
+        self.col = {n: i for i, n in enumerate(names)}
+        self.time = np.arange(n_rows) * dt
+        self.signals = np.full((n_rows, len(names)), np.nan)
+        self.s_hint = np.zeros(n_rows)
+        self.cmd = np.full((n_rows, 3), np.nan)  # front, rear, speed (held at physics rate)
+        self.errors = np.full((n_rows, 4), np.nan)  # s, e_d, e_theta, kappa
+        self.c_time = np.full(n_ctrl + 1, np.nan)
+        self.c_measured = np.full((n_ctrl + 1, 3), np.nan)  # offset, heading, speed ref
+        self.c_wheels = np.full((n_ctrl + 1, 2), np.nan)
+        self.rows = 1  # rows [0, rows) hold finished physics steps
+        self.ctrl = 0  # control instants [0, ctrl) hold commands
+        self.filled = 0  # rows with errors computed
+        self.travelled_m = 0.0
+
+    def fill_errors(self, path: Any, upto: int) -> None:
+        if upto <= self.filled:
+            return
+        sl = slice(self.filled, upto)
+        c = self.col
+        out = project_rows(
+            path,
+            self.signals[sl, c["x_m"]],
+            self.signals[sl, c["y_m"]],
+            self.signals[sl, c["yaw_rad"]],
+            self.s_hint[sl],
+        )
+        for j in range(4):
+            self.errors[sl, j] = out[j]
+        self.filled = upto
+
+    def columns(self, sl: slice, cs: slice) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        at_control = np.arange(cs.start, cs.stop) * self.n_sub
+        held = at_control + 1
+        return series_columns(
+            self.time[sl],
+            self.c_time[cs],
+            self.signals[sl],
+            self.names,
+            errors=(self.errors[sl, 1], self.errors[sl, 2]),
+            control=(
+                *(self.c_measured[cs, j] for j in range(3)),
+                *(self.cmd[held, j] for j in range(3)),
+                self.errors[at_control, 0],
+                self.errors[at_control, 3],
+            ),
+            wheel_commands=self.c_wheels[cs] if self.wheel_commanded else None,
+        )
+
+
+def simulate(
+    scenario: Scenario,
+    *,
+    recorder: Any = None,
+    progress: bool = False,
+    plant: Any = None,
+    on_control_step: Callable[[float], None] | None = None,
+    revision: str | bool | None = False,
+) -> RunResult:
+    """Run the scenario on ``concic.run.closed_loop.simulate`` with the scenario's hooks.
+
+    Never raises for a diverged, interrupted or failed run: the result's
+    ``status`` and ``reason`` say what happened and when, and the arrays hold
+    every physics step finished before. ``recorder`` (a
+    ``concic.io.recording.RunRecorder``) receives the arrays in blocks while the
+    run goes. ``on_control_step(t)`` is a test hook.
+    """
+    from concic.run import closed_loop
+
+    sim = scenario.simulation
+    vehicle = scenario.vehicle
+    path = build_path(scenario.path, scenario.source)
+    offset_rad = scenario.disturbances.steer_offset_rad
+    controller = ScenarioController(_load_controller(scenario), offset_rad)
+    if plant is None:
+        plant = make_scenario_plant(scenario)
+    rng = np.random.default_rng(scenario.seed)
+    speed_ref = SpeedReference(scenario.speed, path, sim.control_dt_s)
+    sensor = ErrorSensor(scenario, rng)
+
+    n_sub = closed_loop.steps_per_control(sim.control_dt_s, plant.physics_dt_s)
+    n_ctrl = math.floor(sim.duration_s / sim.control_dt_s + 1e-9)
+    wheel_names = tuple(plant.wheel_names)
+    names = signal_names(wheel_names)
+    from concic.vehicles import Layout
+
+    diffdrive = vehicle.layout is Layout.DIFFDRIVE
+    buf = _RunBuffers(n_ctrl, n_sub, names, plant.physics_dt_s, diffdrive)
+    sent = [0, 0]  # rows and control instants already sent to the recorder
+    last_flush = [0.0]
+    bar = _Progress(sim.duration_s, progress)
+
+    def flush() -> None:
+        if recorder is None:
+            return
+        buf.fill_errors(path, buf.rows)
+        sl, cs = slice(sent[0], buf.rows), slice(sent[1], buf.ctrl)
+        recorder.send_series(buf.columns(sl, cs))
+        recorder.send_frames(buf.time[sl], buf.signals[sl], names)
+        sent[0], sent[1] = buf.rows, buf.ctrl
+
+    def observe(obs: Observation) -> Observation:
+        k = buf.ctrl
+        v_ref = speed_ref(obs.time_s, obs.errors.s_m)
+        measured = sensor(obs.errors)
+        if k == 0:
+            buf.signals[0] = state_to_row(obs.state)
+            buf.s_hint[0] = obs.errors.s_m
+        buf.c_time[k] = obs.time_s
+        buf.c_measured[k] = (measured.offset_m, measured.heading_error_rad, v_ref)
+        buf.s_hint[1 + k * n_sub : 1 + (k + 1) * n_sub] = obs.errors.s_m
+        return Observation(
+            time_s=obs.time_s,
+            state=obs.state,
+            errors=measured,
+            preview=obs.preview,
+            speed_ref_mps=v_ref,
+            path_length_m=obs.path_length_m,
+        )
+
+    def before_step(k: int, t_s: float, plant_: Any) -> None:
+        force, moment = disturbance_at(scenario, t_s)
+        plant_.set_disturbance(lateral_force_n=force, yaw_moment_nm=moment)
+
+    def after_step(k: int, seen: Observation, cmd: Any, state: Any, rows: np.ndarray) -> None:
+        r0, r1 = 1 + k * n_sub, 1 + (k + 1) * n_sub
+        buf.signals[r0:r1] = rows
+        if isinstance(cmd, SteerCommand):
+            speed = math.nan if cmd.speed_mps is None else cmd.speed_mps
+            buf.cmd[r0:r1] = (cmd.front_steer_rad, cmd.rear_steer_rad, speed)
+        else:
+            buf.c_wheels[k] = (cmd.left_wheel_radps, cmd.right_wheel_radps)
+            r = vehicle.wheel_radius_m
+            buf.cmd[r0:r1, 2] = 0.5 * r * (cmd.left_wheel_radps + cmd.right_wheel_radps)
+        if k == 0:
+            buf.cmd[0] = buf.cmd[1]
+        buf.rows, buf.ctrl = r1, k + 1
+        t_end = buf.time[r1 - 1]
+        if on_control_step is not None:
+            on_control_step(t_end)
+        if t_end - last_flush[0] >= FLUSH_EVERY_S:
+            flush()
+            last_flush[0] = t_end
+        bar.update(t_end)
+
+    hooks = closed_loop.Hooks(
+        observe=observe, before_step=before_step, after_step=after_step, physics_rows=True
+    )
+    init = scenario.initial
+    v0 = init.speed_mps if init.speed_mps is not None else speed_ref.target(0.0, 0.0)
+    speed_ref.start(v0)
+    status, reason = "completed", "ran the scenario's full duration"
+    wall0 = time.perf_counter()
+    try:
+        trace = closed_loop.simulate(
+            plant,
+            controller,
+            path,
+            vehicle,
+            duration_s=sim.duration_s,
+            control_dt_s=sim.control_dt_s,
+            speed_mps=v0,
+            initial_offset_m=init.offset_m,
+            initial_heading_error_rad=init.heading_error_rad,
+            preview_distances_m=controller.preview_distances_m,
+            stop_at_path_end=sim.stop_at_path_end,
+            max_offset_m=sim.max_offset_m,
+            hooks=hooks,
+        )
+        t_stop = float(trace.time_s[-1])
+        if trace.stop_reason == "max_offset":
+            status = "left_path"
+            reason = (
+                f"|offset| {abs(trace.offset_m[-1]):.3g} m exceeded max_offset_m "
+                f"{sim.max_offset_m:g} m at t = {t_stop:.3f} s"
+            )
+        elif trace.stop_reason == "path_end":
+            reason = f"reached the end of the path at t = {t_stop:.3f} s"
+    except SimulationError as err:
+        status, reason = "diverged", f"at t = {err.time_s:.4f} s: {err.reason}"
+    except KeyboardInterrupt:
+        status = "interrupted"
+        reason = f"interrupted by the user at t = {buf.time[buf.rows - 1]:.3f} s"
+    except InputError:
+        raise
+    except Exception as err:  # a controller or plant bug mid-run: keep what was computed
+        status = "diverged"
+        reason = f"at t = {buf.time[buf.rows - 1]:.4f} s: {type(err).__name__}: {err}"
+    finally:
+        bar.close()
+    wall = time.perf_counter() - wall0
+
+    # keep only finished, finite rows (a failing block may hold NaN)
+    c = buf.col
+    finite = np.all(np.isfinite(buf.signals[: buf.rows, : c["lateral_accel_mps2"] + 1]), axis=1)
+    if not np.all(finite):
+        buf.rows = max(1, int(np.flatnonzero(~finite)[0]))
+    buf.fill_errors(path, buf.rows)
+    flush()
+    n, m = buf.rows, buf.ctrl
+    travelled = travelled_m(buf.errors[:n, 0], path)
+    result = RunResult(
+        scenario=scenario,
+        status=status,
+        reason=reason,
+        end_time_s=float(buf.time[n - 1]),
+        time_s=buf.time[:n].copy(),
+        signals=buf.signals[:n].copy(),
+        signal_names=names,
+        wheel_names=wheel_names,
+        s_m=buf.errors[:n, 0].copy(),
+        offset_m=buf.errors[:n, 1].copy(),
+        heading_error_rad=buf.errors[:n, 2].copy(),
+        curvature_per_m=buf.errors[:n, 3].copy(),
+        front_steer_cmd_rad=buf.cmd[:n, 0].copy(),
+        rear_steer_cmd_rad=buf.cmd[:n, 1].copy(),
+        speed_cmd_mps=buf.cmd[:n, 2].copy(),
+        control_time_s=buf.c_time[:m].copy(),
+        measured_offset_m=buf.c_measured[:m, 0].copy(),
+        measured_heading_error_rad=buf.c_measured[:m, 1].copy(),
+        speed_ref_mps=buf.c_measured[:m, 2].copy(),
+        wheel_speed_cmd_radps=buf.c_wheels[:m].copy(),
+        path_xy=path.sample(0.05)[:, 1:3],
+        path_length_m=path.length_m,
+        path_closed=path.closed,
+        travelled_m=travelled,
+        wall_time_s=wall,
+        steps_per_control=n_sub,
+    )
+    result.summary = summarize(result, revision)
+    return result
+
+
+# --- output folder -----------------------------------------------------------------------------
+
+
+def _new_run_dir(root: Path, name: str) -> Path:
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    base = root / name
+    base.mkdir(parents=True, exist_ok=True)
+    for i in range(1000):
+        candidate = base / (stamp if i == 0 else f"{stamp}-{i}")
+        try:
+            candidate.mkdir()
+            return candidate
+        except FileExistsError:
+            continue
+    raise InputError(str(base), "output_dir", "could not create a fresh run folder")
+
+
+def run_scenario(
+    scenario: Scenario | str | Path,
+    out_dir: str | Path | None = None,
+    *,
+    overrides: Sequence[str] = (),
+    record: bool = True,
+    figures: bool = True,
+    progress: bool = False,
+    plant: Any = None,
+    on_control_step: Callable[[float], None] | None = None,
+) -> RunResult:
+    """Run a scenario (object or file). With ``out_dir``, write ``out_dir/<name>/<timestamp>/``.
+
+    The folder holds ``run.rrd`` (when ``record``), ``summary.json``, the
+    figures and ``scenario.toml`` (the resolved scenario). Without ``out_dir``
+    nothing is written and the arrays come back in the ``RunResult``.
+    """
+    if not isinstance(scenario, Scenario):
+        scenario = load_scenario(scenario, overrides)
+    elif overrides:
+        raise InputError("run_scenario", "overrides", "apply overrides when loading the file")
+    # everything that can refuse the scenario happens before anything is written
+    if plant is None:
+        plant = make_scenario_plant(scenario)
+    if out_dir is None:
+        return simulate(scenario, progress=progress, plant=plant, on_control_step=on_control_step)
+
+    root = Path(out_dir)
+    created = [d for d in (root / scenario.name, root) if not d.exists()]
+    run_dir = _new_run_dir(root, scenario.name)
+    revision = git_revision()  # once: summary and recording name the same revision
+    try:
+        resolved = scenario.to_toml()
+        (run_dir / "scenario.toml").write_text(resolved)
+        recorder = None
+        if record:
+            from concic.io.recording import RunRecorder
+
+            recorder = RunRecorder(
+                run_dir / "run.rrd",
+                recording_name=f"{scenario.name} {run_dir.name}",
+                geometry=vehicle_geometry(scenario, plant),
+                record_3d_hz=scenario.simulation.record_3d_hz,
+            )
+            _record_static(recorder, scenario, resolved, revision)
+        try:
+            result = simulate(
+                scenario,
+                recorder=recorder,
+                progress=progress,
+                plant=plant,
+                on_control_step=on_control_step,
+                revision=revision,
+            )
+        finally:
+            if recorder is not None:
+                recorder.close()
+    except InputError:
+        # a refusal found only when the run starts (e.g. a controller's reset): leave nothing
+        shutil.rmtree(run_dir, ignore_errors=True)
+        for folder in created:
+            _remove_if_empty(folder)
+        raise
+    result.run_dir = run_dir
+    if recorder is not None:
+        recorder_path = run_dir / "run.rrd"
+        result.summary["recording"] = str(recorder_path)
+    write_summary(result)
+    if figures:
+        from concic.io.figures import write_figures
+
+        result.summary["figures"] = [str(p) for p in write_figures(result, run_dir)]
+        write_summary(result)
+    return result
+
+
+def _remove_if_empty(folder: Path) -> None:
+    try:
+        folder.rmdir()
+    except OSError:
+        pass
+
+
+def vehicle_geometry(scenario: Scenario, plant: Any) -> Any:
+    """The 3D geometry to draw: the MuJoCo model's when the plant offers it."""
+    from concic.io.recording import VehicleGeometry
+
+    model = getattr(plant, "model", None)  # the MuJoCo plant's mujoco.MjModel
+    if model is not None:
+        from concic.io.recording import geometry_from_mujoco
+
+        built = geometry_from_mujoco(model, scenario.vehicle)
+        if built is not None:
+            return built
+    return VehicleGeometry.from_vehicle(scenario.vehicle)
+
+
+def _record_static(recorder: Any, scenario: Scenario, resolved: str, revision: str | None) -> None:
+    import json
+
+    import concic
+
+    path = build_path(scenario.path, scenario.source)
+    # the path's own nodes (<= 0.034 m apart on the shipped shapes) draw it as finely as
+    # sampling would, without evaluating the spline point by point (~4 ms a run)
+    recorder.log_path(np.column_stack([path.x_m, path.y_m]))
+    recorder.log_text("meta/scenario", f"```toml\n{resolved}```", markdown=True)
+    recorder.log_text(
+        "meta/vehicle", json.dumps(scenario.vehicle.to_dict(derived=True), indent=2, default=str)
+    )
+    recorder.log_text(
+        "meta/provenance",
+        json.dumps(
+            {
+                "concic_version": concic.__version__,
+                "git_revision": revision,
+                "scenario_file": scenario.source,
+            },
+            indent=2,
+        ),
+    )
+
+
+def write_summary(result: RunResult) -> Path:
+    import json
+
+    assert result.run_dir is not None
+    out = dict(result.summary)
+    out["resolved_scenario"] = result.scenario.to_dict()
+    out["vehicle_parameters"] = result.scenario.vehicle.to_dict(derived=True)
+    path = result.run_dir / "summary.json"
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(out, indent=2, default=_json_default) + "\n")
+    tmp.replace(path)  # never leave a half-written summary
+    return path
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, Mapping):
+        return dict(value)
+    if isinstance(value, tuple):
+        return list(value)
+    return str(value)
