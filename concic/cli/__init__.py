@@ -20,6 +20,7 @@ COMMAND_MODULES = (
     "concic.cli.commands.characterize",
     "concic.cli.commands.loci",
     "concic.cli.commands.sensitivity",
+    "concic.cli.commands.scenarios",
     "concic.cli.commands.run",
     "concic.cli.commands.demo",
     "concic.cli.commands.batch",

@@ -38,6 +38,7 @@ import numpy as np
 
 from concic.core.errors import InputError
 from concic.core.units import GRAVITY_MPS2
+from concic.run.shipped import resolve_scenario
 from concic.vehicles import Layout, Vehicle, resolve_vehicle
 
 _REQUIRED = object()
@@ -718,8 +719,9 @@ def load_scenario(
     plant: str | None = None,
     controller: str | None = None,
 ) -> Scenario:
-    """Read, override (``--set``, ``--plant``, ``--controller``) and validate a scenario file."""
-    path = Path(path)
+    """Read, override (``--set``, ``--plant``, ``--controller``) and validate a scenario file
+    (an existing path, else the name of a shipped scenario: ``circle``, ``g_sweep/g0.6``)."""
+    path = resolve_scenario(path)
     data = read_scenario_file(path)
     if plant is not None:
         data["plant"] = plant
