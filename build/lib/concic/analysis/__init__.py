@@ -1,1 +1,0 @@
-"""Analysis layer: characterisation, root loci, sensitivity and model-vs-MuJoCo comparison."""

@@ -1,1 +1,0 @@
-"""Subcommands of the ``concic`` CLI, one module each (see ``concic.cli``)."""

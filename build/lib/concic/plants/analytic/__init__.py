@@ -1,1 +1,0 @@
-"""Analytical plants: the vehicle models of ``concic.dynamics`` integrated behind ``Plant``."""

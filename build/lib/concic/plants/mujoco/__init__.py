@@ -1,1 +1,0 @@
-"""MuJoCo plant: Vehicle -> MJCF builder (model, compose), tyre-force kernel (tyres), plant."""
