@@ -14,6 +14,7 @@ A fresh interpreter because this test process may have imported dm-control alrea
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -61,6 +62,9 @@ def fresh(tmp_path_factory) -> tuple[subprocess.CompletedProcess, Path]:
         text=True,
         timeout=300,
         check=False,
+        # niced: this CPU burst (imports, numba) must not starve a timing-sensitive test on the
+        # other xdist worker (test_cli_run's Ctrl-C test signals 1 s after its run starts)
+        preexec_fn=lambda: os.nice(10),
     )
     assert done.returncode == 0, done.stderr
     return done, folder
