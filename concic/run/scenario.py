@@ -53,6 +53,7 @@ from concic.core.schema import (
     validate,
 )
 from concic.core.units import GRAVITY_MPS2
+from concic.run.shipped import resolve_scenario
 from concic.vehicles import Layout, Vehicle, resolve_vehicle
 
 
@@ -803,8 +804,9 @@ def load_scenario(
     plant: str | None = None,
     controller: str | None = None,
 ) -> Scenario:
-    """Read, override (``--set``, ``--plant``, ``--controller``) and validate a scenario file."""
-    path = Path(path)
+    """Read, override (``--set``, ``--plant``, ``--controller``) and validate a scenario file
+    (an existing path, else the name of a shipped scenario: ``circle``, ``g_sweep/g0.6``)."""
+    path = resolve_scenario(path)
     data = read_scenario_file(path)
     if plant is not None:
         data["plant"] = plant
