@@ -62,7 +62,7 @@ def time_decimals(dt_s: float) -> int:
     return 12
 
 
-NULL_WHEN_FAILED = (
+TRACKING_METRICS = (
     "rms_offset_m",
     "max_abs_offset_m",
     "rms_heading_error_rad",
@@ -73,6 +73,7 @@ NULL_WHEN_FAILED = (
     "integral_wheel_speed_diff_sq_rad2ps",
     "max_abs_lateral_accel_mps2",
 )
+"""A run's tracking metrics in its summary: null when the run failed (FAILED_STATUSES)."""
 
 
 def summarize(result: RunResult, revision: str | bool | None = False) -> dict[str, Any]:
@@ -135,6 +136,6 @@ def summarize(result: RunResult, revision: str | bool | None = False) -> dict[st
     }
     if result.status in FAILED_STATUSES:
         # what a failed run computed before failing is not a tracking result: null, never 0
-        for key in NULL_WHEN_FAILED:
+        for key in TRACKING_METRICS:
             summary[key] = None
     return summary

@@ -18,22 +18,13 @@ from typing import Any
 
 import pyarrow as pa
 
+from concic.run.metrics import TRACKING_METRICS
+
 TABLE_NAME = "results.parquet"
-METRICS = (
-    "rms_offset_m",
-    "max_abs_offset_m",
-    "rms_heading_error_rad",
-    "max_abs_heading_error_rad",
-    "settling_time_2cm_s",
-    "overshoot_m",
-    "integral_steer_sq_rad2s",
-    "integral_wheel_speed_diff_sq_rad2ps",
-    "max_abs_lateral_accel_mps2",
-    "path_completion",
-    "end_time_s",
-)
-# a run's metrics are kept only when it ran to a verdict on the path; otherwise null
-METRIC_STATUSES = ("completed", "left_path")
+METRICS = (*TRACKING_METRICS, "path_completion", "end_time_s")
+# a run's metrics are kept only when it ran to a verdict on the path (implausible included:
+# its numbers are what the models gave, flagged by the monitors); otherwise null
+METRIC_STATUSES = ("completed", "left_path", "implausible")
 BASE_COLUMNS = (
     ("index", pa.int64()),
     ("scenario_hash", pa.string()),
