@@ -90,8 +90,8 @@ def _in_thread(fn, timeout_s: float = 20.0):
     return result["value"]
 
 
-@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="no FIFOs on this platform")
 def test_fifo_as_scenario_vehicle_or_waypoints_is_refused_before_opening(tmp_path, capsys):
+    """A FIFO blocked the read forever (issue 10). POSIX only, as concic's tested platforms."""
     fifo = tmp_path / "pipe.toml"
     os.mkfifo(fifo)
     out = tmp_path / "out"
