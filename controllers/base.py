@@ -21,6 +21,7 @@ import numpy as np
 from concic.core.errors import InputError
 from concic.core.schema import FieldSpec, field_specs, model_for, spec, validate
 from concic.core.types import Command, Observation, SteerCommand
+from concic.dynamics.linear import linear2
 from concic.paths.base import Path
 from concic.vehicles import Layout, Vehicle
 
@@ -145,20 +146,13 @@ def response_time_s(vehicle: Vehicle, speed_mps: float) -> float:
     close its loop at most at about 1 / T before they cost it its damping. For an oversteering
     vehicle past its critical speed the 2-DOF model is unstable and T is infinite.
     """
-    v = vehicle
-    speed = max(abs(speed_mps), 1e-3)
-    a, b, m, i_z = v.cg_to_front_m, v.cg_to_rear_m, v.mass_kg, v.yaw_inertia_kgm2
-    c_f, c_r = v.cornering_stiffness_front_n_per_rad, v.cornering_stiffness_rear_n_per_rad
-    # A = [[y_v/m, y_r/m - V], [n_v/I_z, n_r/I_z]] of (5.19)-(5.22), eigenvalues in closed form
-    a11 = -(c_f + c_r) / (m * speed)
-    a12 = (b * c_r - a * c_f) / (m * speed) - speed
-    a21 = (b * c_r - a * c_f) / (i_z * speed)
-    a22 = -(a * a * c_f + b * b * c_r) / (i_z * speed)
+    ((a11, a12), (a21, a22)), _ = linear2(vehicle, max(abs(speed_mps), 1e-3))
+    # the 2 x 2 eigenvalues in closed form: pure pursuit asks for this every control step
     half_trace, det = 0.5 * (a11 + a22), a11 * a22 - a12 * a21
     disc = half_trace * half_trace - det
     slowest = half_trace if disc < 0.0 else half_trace + math.sqrt(disc)  # real part nearest 0
     lateral_s = math.inf if slowest >= 0.0 else -1.0 / slowest
-    return v.steer_lag_s + lateral_s
+    return vehicle.steer_lag_s + lateral_s
 
 
 GUARD_DAMPING = 0.35
@@ -185,8 +179,6 @@ def loop_damping(vehicle: Vehicle, speed_mps: float, gains: np.ndarray, kinemati
         a_mat[:, 0, 0], a_mat[:, 0, 1] = -b * c * k_d, speed - b * c * k_t
         a_mat[:, 1, 0], a_mat[:, 1, 1] = -c * k_d, -c * k_t
     else:
-        from concic.dynamics.linear import linear2
-
         a2, b2 = linear2(v, speed)
         tau = max(v.steer_lag_s, 1e-3)
         a_mat = np.zeros((len(g), 5, 5))
