@@ -96,18 +96,48 @@ class SpeedSchedule:
         g = self.points[0].gain
         self._cuts = (g.size, g.size + self.points[0].x_ff.size, g.shape)
         self._grid = self.speeds_mps.tolist()
+        # the same rows as Python floats: the control law below runs every control step, and
+        # on a handful of numbers float arithmetic costs a fraction of numpy's per-call overhead
+        self._rows = self._stack.tolist()
 
-    def at(self, speed_mps: float) -> GainPoint:
+    def clamp(self, speed_mps: float) -> float:
+        """The speed clamped to the design grid (the speed a design is read at)."""
+        return min(max(float(speed_mps), self._grid[0]), self._grid[-1])
+
+    def _row(self, speed_mps: float) -> tuple[float, list[float]]:
+        """The clamped speed and the design row interpolated at it."""
         grid = self._grid
-        v = min(max(float(speed_mps), grid[0]), grid[-1])
+        v = self.clamp(speed_mps)
         if len(grid) == 1:
-            return self.points[0]
+            return v, self._rows[0]
         i = bisect.bisect_right(grid, v) - 1
         i = min(max(i, 0), len(grid) - 2)
         w = (v - grid[i]) / (grid[i + 1] - grid[i])
-        row = (1 - w) * self._stack[i] + w * self._stack[i + 1]
+        lo, hi = self._rows[i], self._rows[i + 1]
+        return v, [(1 - w) * a + w * b for a, b in zip(lo, hi, strict=True)]
+
+    def at(self, speed_mps: float) -> GainPoint:
+        v, row = self._row(speed_mps)
+        values = np.array(row)
         n_gain, n_state, shape = self._cuts
-        return GainPoint(v, row[:n_gain].reshape(shape), row[n_gain:n_state], row[n_state:])
+        return GainPoint(
+            v, values[:n_gain].reshape(shape), values[n_gain:n_state], values[n_state:]
+        )
+
+    def law(self, speed_mps: float, x: list[float], k_state: float, k_input: float) -> list[float]:
+        """u = u_ff k_input - K (x - x_ff k_state) at the design interpolated at speed_mps:
+        ``at`` and the law (7.35) in one pass over floats."""
+        _, row = self._row(speed_mps)
+        n_gain, n_state, (n_in, n_x) = self._cuts
+        dx = [xj - row[n_gain + j] * k_state for j, xj in enumerate(x)]
+        u = []
+        for i in range(n_in):
+            feedback = 0.0
+            base = i * n_x
+            for j in range(n_x):
+                feedback += row[base + j] * dx[j]
+            u.append(row[n_state + i] * k_input - feedback)
+        return u
 
 
 def schedule_speeds(
@@ -151,8 +181,13 @@ def speed_schedule(
 
 def tracking_state(observation: Observation) -> np.ndarray:
     """The measured error-model state x = [e_d, V_w, Omega, e_theta] (``STATES_TRACKING``)."""
+    return np.array(tracking_values(observation))
+
+
+def tracking_values(observation: Observation) -> list[float]:
+    """``tracking_state`` as a list of floats."""
     st, e = observation.state, observation.errors
-    return np.array([e.offset_m, st.lateral_speed_mps, st.yaw_rate_radps, e.heading_error_rad])
+    return [e.offset_m, st.lateral_speed_mps, st.yaw_rate_radps, e.heading_error_rad]
 
 
 def feedforward_point(model: TrackingModel, gain: np.ndarray) -> GainPoint:
@@ -260,15 +295,18 @@ class LqrController:
 
     # --- control --------------------------------------------------------------
     def measured_state(self, observation: Observation) -> np.ndarray:
-        x = tracking_state(observation)
-        if not self.lag_states:
-            return x
-        # the lag-augmented model's extra states: the actual steer angles
-        st = observation.state
-        lag = [st.front_steer_rad]
-        if self.double_steer:
-            lag.append(st.rear_steer_rad)
-        return np.concatenate([x, lag])
+        return np.array(self.measured_values(observation))
+
+    def measured_values(self, observation: Observation) -> list[float]:
+        """The design model's measured state as floats (``measured_state``)."""
+        x = tracking_values(observation)
+        if self.lag_states:
+            # the lag-augmented model's extra states: the actual steer angles
+            st = observation.state
+            x.append(st.front_steer_rad)
+            if self.double_steer:
+                x.append(st.rear_steer_rad)
+        return x
 
     def feedforward_curvatures(self, observation: Observation, speed_mps: float):
         """(kappa_state, kappa_input) of the trim; see ``trim_curvatures``."""
@@ -279,18 +317,19 @@ class LqrController:
 
     def steer(self, observation: Observation) -> np.ndarray:
         """Unclipped steer angles [delta_f(, delta_r)]."""
-        point = self.schedule.at(guarded_speed(observation.state.forward_speed_mps))
-        k_state, k_input = self.feedforward_curvatures(observation, point.speed_mps)
-        x = self.measured_state(observation)
-        return point.u_ff * k_input - point.gain @ (x - point.x_ff * k_state)
+        return np.array(self._steer(observation))
+
+    def _steer(self, observation: Observation) -> list[float]:
+        v = self.schedule.clamp(guarded_speed(observation.state.forward_speed_mps))
+        k_state, k_input = self.feedforward_curvatures(observation, v)
+        return self.schedule.law(v, self.measured_values(observation), k_state, k_input)
 
     def __call__(self, observation: Observation) -> SteerCommand:
-        u = self.steer(observation)
-        rear = float(u[1]) if self.double_steer else 0.0
+        u = self._steer(observation)
+        rear = u[1] if self.double_steer else 0.0
+        vehicle = self.vehicle
         return SteerCommand(
-            front_steer_rad=clip_steer(float(u[0]), self.vehicle),
-            rear_steer_rad=clip_steer(rear, self.vehicle),
-            speed_mps=observation.speed_ref_mps,
+            clip_steer(u[0], vehicle), clip_steer(rear, vehicle), observation.speed_ref_mps
         )
 
 

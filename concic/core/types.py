@@ -6,6 +6,7 @@ A controller sees only these types, so it cannot tell which plant it drives
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
@@ -180,6 +181,7 @@ class Observation:
     time_s: float
     state: VehicleState
     errors: PathErrors
-    preview: tuple[PreviewPoint, ...] = field(default=())
+    # a tuple, or a lazily evaluated sequence standing for one (concic.paths.base.LazyPreview)
+    preview: Sequence[PreviewPoint] = field(default=())
     speed_ref_mps: float = 1.0
     path_length_m: float = float("inf")

@@ -152,24 +152,30 @@ class Path:
         Beyond an open path's end the nearest point is the end itself and the
         offset is measured from the end tangent line.
         """
+        return self.errors_xy(pose.x_m, pose.y_m, pose.yaw_rad, s_hint, window_m)
+
+    def errors_xy(
+        self,
+        x_m: float,
+        y_m: float,
+        yaw_rad: float,
+        s_hint: float | None = None,
+        window_m: float = DEFAULT_WINDOW_M,
+    ) -> PathErrors:
+        """``errors`` of the pose (x_m, y_m, yaw_rad), without building a ``Pose2D``."""
         has_hint = s_hint is not None
-        s, offset, th, kappa = kernels.errors_at(
+        s, offset, heading_error, kappa, heading = kernels.tracking_errors(
             self._table,
             self.closed,
             self._max_spacing,
-            float(pose.x_m),
-            float(pose.y_m),
+            float(x_m),
+            float(y_m),
+            float(yaw_rad),
             has_hint,
             float(s_hint) if has_hint else 0.0,
             float(window_m),
         )
-        return PathErrors(
-            s_m=s,
-            offset_m=offset,
-            heading_error_rad=wrap_angle(pose.yaw_rad - th),
-            curvature_per_m=kappa,
-            path_heading_rad=wrap_angle(th),
-        )
+        return PathErrors(s, offset, heading_error, kappa, heading)
 
     def preview(self, s: float, distances_m: Sequence[float]) -> tuple[PreviewPoint, ...]:
         """The path at s + d for each preview distance d (wrapping on closed paths)."""
@@ -179,6 +185,11 @@ class Path:
             PreviewPoint(dj, x, y, wrap_angle(th), kappa)
             for dj, (x, y, th, kappa) in zip(d.tolist(), rows, strict=True)
         )
+
+    def lazy_preview(self, s: float, distances_m: tuple[float, ...]) -> LazyPreview:
+        """``preview`` computed on first use: most controllers never look ahead, and the
+        closed loop builds an observation every control step."""
+        return LazyPreview(self, s, distances_m)
 
     def offset_pose(
         self, s: float, offset_m: float = 0.0, heading_error_rad: float = 0.0
@@ -201,6 +212,45 @@ class Path:
         return np.asarray(rows)
 
 
+class LazyPreview(Sequence):
+    """The path ahead of an observation (``Path.preview``), evaluated on first access.
+
+    Behaves as the tuple of ``PreviewPoint`` it stands for (indexing, length,
+    iteration, equality with that tuple, hashing).
+    """
+
+    __slots__ = ("_distances", "_path", "_points", "_s")
+
+    def __init__(self, path: Path, s: float, distances_m: tuple[float, ...]) -> None:
+        self._path, self._s, self._distances = path, s, distances_m
+        self._points: tuple[PreviewPoint, ...] | None = None
+
+    def points(self) -> tuple[PreviewPoint, ...]:
+        if self._points is None:
+            self._points = self._path.preview(self._s, self._distances)
+        return self._points
+
+    def __getitem__(self, index):
+        return self.points()[index]
+
+    def __len__(self) -> int:
+        return len(self._distances)
+
+    def __iter__(self):
+        return iter(self.points())
+
+    def __eq__(self, other: object) -> bool:
+        if isinstance(other, LazyPreview):
+            other = other.points()
+        return isinstance(other, tuple) and self.points() == other
+
+    def __hash__(self) -> int:
+        return hash(self.points())
+
+    def __repr__(self) -> str:
+        return repr(self.points())
+
+
 class PathTracker:
     """Warm-started projection: remembers the last arc length so it never jumps branch.
 
@@ -218,8 +268,11 @@ class PathTracker:
         self._travel_m = 0.0
 
     def errors(self, pose: Pose2D) -> PathErrors:
+        return self.errors_xy(pose.x_m, pose.y_m, pose.yaw_rad)
+
+    def errors_xy(self, x_m: float, y_m: float, yaw_rad: float) -> PathErrors:
         previous = self.s_m
-        err = self.path.errors(pose, previous, self.window_m)
+        err = self.path.errors_xy(x_m, y_m, yaw_rad, previous, self.window_m)
         if previous is not None:
             ds = err.s_m - previous
             if self.path.closed:

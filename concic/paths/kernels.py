@@ -170,3 +170,24 @@ def errors_at(table, closed, max_spacing, x_m, y_m, has_hint, hint_s, window_m):
     px, py, th, kappa = state_at(table, closed, s)
     offset = -(x_m - px) * math.sin(th) + (y_m - py) * math.cos(th)
     return s, offset, th, kappa
+
+
+@numba.njit(cache=True)
+def _wrap(angle):
+    """``concic.paths.base.wrap_angle`` (into (-pi, pi]), bit for bit: math.remainder is exact,
+    and so is this, since fmod is exact and r -/+ 2 pi is exact for |r| in [pi, 2 pi]."""
+    two_pi = 2.0 * math.pi
+    r = np.fmod(angle, two_pi)
+    if abs(r) > math.pi or (abs(r) == math.pi and round((angle - r) / two_pi) % 2 != 0):
+        r -= math.copysign(two_pi, r)  # the tie goes to the even multiple, as in remainder
+    return math.pi if r == -math.pi else r
+
+
+@numba.njit(cache=True)
+def tracking_errors(table, closed, max_spacing, x_m, y_m, yaw_rad, has_hint, hint_s, window_m):
+    """(s, offset, wrapped heading error, curvature, wrapped path heading) of a pose: the
+    whole of ``Path.errors`` in one call (the closed loop asks once per control step)."""
+    s, offset, th, kappa = errors_at(
+        table, closed, max_spacing, x_m, y_m, has_hint, hint_s, window_m
+    )
+    return s, offset, _wrap(yaw_rad - th), kappa, _wrap(th)

@@ -144,8 +144,16 @@ def command_row(command: Command) -> tuple[tuple[str, ...], tuple[float, ...]]:
 
 
 def _check_finite(state: VehicleState) -> None:
-    values = (state.x_m, state.y_m, state.yaw_rad, state.forward_speed_mps, state.lateral_speed_mps)
-    if not all(math.isfinite(v) for v in (*values, state.yaw_rate_radps)):
+    # one test for six numbers: a NaN or an infinity in any of them makes the sum non-finite
+    total = (
+        state.x_m
+        + state.y_m
+        + state.yaw_rad
+        + state.forward_speed_mps
+        + state.lateral_speed_mps
+        + state.yaw_rate_radps
+    )
+    if not math.isfinite(total):
         raise SimulationError(state.time_s, "non-finite vehicle state")
 
 
@@ -255,7 +263,8 @@ class ClosedLoop:
         if self.controller is None:
             raise InputError("closed loop", "controller", "no controller: pass step() a command")
         command = self.controller(self.observation)
-        command_row(command)  # refuses anything that is not a Command, naming it
+        if not isinstance(command, SteerCommand | WheelSpeedCommand):
+            command_row(command)  # refuses it, naming it
         return command
 
     def step(self, command: Command | None = None) -> StepResult:
@@ -292,20 +301,19 @@ class ClosedLoop:
     # --- internals ------------------------------------------------------------------
     def _observe(self, state: VehicleState) -> None:
         _check_finite(state)
-        err = self._tracker.errors(state.pose)
+        err = self._tracker.errors_xy(state.x_m, state.y_m, state.yaw_rad)
         t = state.time_s
         ref = self._speed_reference
-        v_ref = self.speed_mps if ref is None else ref(t, err.s_m)
         obs = Observation(
-            time_s=t,
-            state=state,
-            errors=err,
-            preview=self.path.preview(err.s_m, self.preview_distances_m),
-            speed_ref_mps=v_ref,
-            path_length_m=self._path_length,
+            t,
+            state,
+            err,
+            self.path.lazy_preview(err.s_m, self.preview_distances_m),
+            self.speed_mps if ref is None else ref(t, err.s_m),
+            self._path_length,
         )
         self.state, self.errors = state, err
-        self.observation = self._measure(obs) if self._measure is not None else obs
+        self.observation = obs if self._measure is None else self._measure(obs)
         if self.max_offset_m is not None and abs(err.offset_m) > self.max_offset_m:
             self.stop_reason = STOP_MAX_OFFSET
         elif self.stop_at_path_end and not self.path.closed and err.s_m >= self._end_s:

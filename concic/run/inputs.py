@@ -192,6 +192,8 @@ class ScenarioController:
         speed = cmd.speed_mps
         if speed is None and cmd.drive_torque_nm is None:
             speed = obs.speed_ref_mps
+        elif self.steer_offset_rad == 0.0:
+            return cmd  # nothing to add: the controller's own (immutable) command
         return SteerCommand(
             front_steer_rad=cmd.front_steer_rad + self.steer_offset_rad,
             rear_steer_rad=cmd.rear_steer_rad,

@@ -167,7 +167,7 @@ class _RunBuffers:
         self.time = np.arange(n_rows) * dt
         self.signals = np.full((n_rows, len(names)), np.nan)
         self.s_hint = np.zeros(n_rows)
-        self.cmd = np.full((n_rows, 3), np.nan)  # front, rear, speed (held at physics rate)
+        self.c_cmd = np.full((n_ctrl + 1, 3), np.nan)  # front, rear, speed per control step
         self.errors = np.full((n_rows, 4), np.nan)  # s, e_d, e_theta, kappa
         self.c_time = np.full(n_ctrl + 1, np.nan)
         self.c_measured = np.full((n_ctrl + 1, 3), np.nan)  # offset, heading, speed ref
@@ -193,9 +193,14 @@ class _RunBuffers:
             self.errors[sl, j] = out[j]
         self.filled = upto
 
+    def held_commands(self, upto: int) -> np.ndarray:
+        """(upto, 3) commands at the physics rate: row r holds the command of the control
+        step it ends (row 0, the initial state, that of the first)."""
+        step = np.maximum(np.arange(upto) - 1, 0) // self.n_sub
+        return self.c_cmd[step]
+
     def columns(self, sl: slice, cs: slice) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         at_control = np.arange(cs.start, cs.stop) * self.n_sub
-        held = at_control + 1
         return series_columns(
             self.time[sl],
             self.c_time[cs],
@@ -204,7 +209,7 @@ class _RunBuffers:
             errors=(self.errors[sl, 1], self.errors[sl, 2]),
             control=(
                 *(self.c_measured[cs, j] for j in range(3)),
-                *(self.cmd[held, j] for j in range(3)),
+                *(self.c_cmd[cs, j] for j in range(3)),
                 self.errors[at_control, 0],
                 self.errors[at_control, 3],
             ),
@@ -218,7 +223,6 @@ class _RunObserver:
     def __init__(
         self,
         buf: _RunBuffers,
-        speed_ref: Any,
         sensor: Any,
         vehicle: Any,
         flush: Callable[[], None],
@@ -226,7 +230,6 @@ class _RunObserver:
         on_control_step: Callable[[float], None] | None,
     ) -> None:
         self.buf = buf
-        self.speed_ref = speed_ref
         self.sensor = sensor
         self.radius_m = vehicle.wheel_radius_m
         self.flush = flush
@@ -234,32 +237,35 @@ class _RunObserver:
         self.on_control_step = on_control_step
         self.last_flush_s = 0.0  # simulated and wall time of the last flush
         self.last_flush_wall_s = time.perf_counter()
-        self.loop: Any = None  # set once the loop is built: measure() reads its step count
         # control step -> the path points the controller is shown, for the 3D view; None
         # when nothing is recorded
         self.previews: dict[int, list[tuple[float, float]]] | None = None
 
     def measure(self, obs: Observation) -> Observation:
-        """The sensor: noisy, biased, delayed errors and the speed reference, recorded."""
-        buf, k, n_sub = self.buf, self.loop.step_count, self.buf.n_sub
-        v_ref = self.speed_ref(obs.time_s, obs.errors.s_m)
-        measured = self.sensor(obs.errors)
-        if k == 0:
-            buf.signals[0] = state_to_row(obs.state)
-            buf.s_hint[0] = obs.errors.s_m
+        """The sensor: noisy, biased, delayed errors (the loop uses it only when imperfect)."""
+        return Observation(
+            obs.time_s,
+            obs.state,
+            self.sensor(obs.errors),
+            obs.preview,
+            obs.speed_ref_mps,
+            obs.path_length_m,
+        )
+
+    def _seen(self, k: int, loop: Any) -> None:
+        """What the controller is shown at control instant k, and the true arc length."""
+        buf, n_sub, obs = self.buf, self.buf.n_sub, loop.observation
         buf.c_time[k] = obs.time_s
-        buf.c_measured[k] = (measured.offset_m, measured.heading_error_rad, v_ref)
-        buf.s_hint[1 + k * n_sub : 1 + (k + 1) * n_sub] = obs.errors.s_m
+        e = obs.errors
+        buf.c_measured[k] = (e.offset_m, e.heading_error_rad, obs.speed_ref_mps)
+        buf.s_hint[1 + k * n_sub : 1 + (k + 1) * n_sub] = loop.errors.s_m
         if self.previews is not None:
             self.previews[k] = [(p.x_m, p.y_m) for p in obs.preview]
-        return Observation(
-            time_s=obs.time_s,
-            state=obs.state,
-            errors=measured,
-            preview=obs.preview,
-            speed_ref_mps=v_ref,
-            path_length_m=obs.path_length_m,
-        )
+
+    def on_reset(self, loop: Any, obs: Observation) -> None:
+        self.buf.signals[0] = state_to_row(loop.state)
+        self.buf.s_hint[0] = loop.errors.s_m
+        self._seen(0, loop)
 
     def on_step(self, loop: Any, result: Any) -> None:
         buf, n_sub = self.buf, self.buf.n_sub
@@ -269,14 +275,16 @@ class _RunObserver:
         cmd = result.command
         if isinstance(cmd, SteerCommand):
             speed = math.nan if cmd.speed_mps is None else cmd.speed_mps
-            buf.cmd[r0:r1] = (cmd.front_steer_rad, cmd.rear_steer_rad, speed)
+            buf.c_cmd[k] = (cmd.front_steer_rad, cmd.rear_steer_rad, speed)
         else:
             buf.c_wheels[k] = (cmd.left_wheel_radps, cmd.right_wheel_radps)
             r = self.radius_m
-            buf.cmd[r0:r1, 2] = 0.5 * r * (cmd.left_wheel_radps + cmd.right_wheel_radps)
-        if k == 0:
-            buf.cmd[0] = buf.cmd[1]
+            buf.c_cmd[k, 2] = 0.5 * r * (cmd.left_wheel_radps + cmd.right_wheel_radps)
         buf.rows, buf.ctrl = r1, k + 1
+        if not result.done:
+            self._seen(k + 1, loop)
+        if self.on_control_step is None and self.previews is None and not self.bar.enabled:
+            return
         t_end = buf.time[r1 - 1]
         if self.on_control_step is not None:
             self.on_control_step(t_end)
@@ -403,9 +411,7 @@ def build_loop(
     names = signal_names(tuple(plant.wheel_names))
     diffdrive = vehicle.layout is Layout.DIFFDRIVE
     buf = _RunBuffers(n_ctrl, n_sub, names, plant.physics_dt_s, diffdrive)
-    run = _RunObserver(
-        buf, speed_ref, sensor, vehicle, _no_flush, _Progress(sim.duration_s, progress), None
-    )
+    run = _RunObserver(buf, sensor, vehicle, _no_flush, _Progress(sim.duration_s, progress), None)
     init = scenario.initial
     v0 = init.speed_mps if init.speed_mps is not None else speed_ref.target(0.0, 0.0)
     speed_ref.start(v0)
@@ -422,13 +428,22 @@ def build_loop(
         preview_distances_m=scenario_controller.preview_distances_m,
         stop_at_path_end=sim.stop_at_path_end,
         max_offset_m=sim.max_offset_m,
-        measure=run.measure,
-        disturbance=lambda t_s: disturbance_at(scenario, t_s),
+        speed_reference=speed_ref,
+        measure=None if sensor.perfect else run.measure,
+        disturbance=_disturbance(scenario),
         observers=(run, *observers),
         physics_rows=True,
     )
-    run.loop = loop
     return loop, run
+
+
+def _disturbance(scenario: Scenario) -> Callable[[float], tuple[float, float]] | None:
+    """The scenario's external force and moment as a function of time; None when it has none
+    (the plant's disturbance then stays zero, and nothing is set every control step)."""
+    d = scenario.disturbances
+    if d.side_wind_n == 0.0 and not d.pulses:
+        return None
+    return lambda t_s: disturbance_at(scenario, t_s)
 
 
 def _no_flush() -> None:
@@ -458,6 +473,7 @@ def _result(
     flush()
     n, m = buf.rows, buf.ctrl
     travelled = travelled_m(buf.errors[:n, 0], path)
+    held = buf.held_commands(n)
     result = RunResult(
         scenario=scenario,
         status=status,
@@ -471,9 +487,9 @@ def _result(
         offset_m=buf.errors[:n, 1].copy(),
         heading_error_rad=buf.errors[:n, 2].copy(),
         curvature_per_m=buf.errors[:n, 3].copy(),
-        front_steer_cmd_rad=buf.cmd[:n, 0].copy(),
-        rear_steer_cmd_rad=buf.cmd[:n, 1].copy(),
-        speed_cmd_mps=buf.cmd[:n, 2].copy(),
+        front_steer_cmd_rad=held[:, 0].copy(),
+        rear_steer_cmd_rad=held[:, 1].copy(),
+        speed_cmd_mps=held[:, 2].copy(),
         control_time_s=buf.c_time[:m].copy(),
         measured_offset_m=buf.c_measured[:m, 0].copy(),
         measured_heading_error_rad=buf.c_measured[:m, 1].copy(),

@@ -34,6 +34,7 @@ class NudgedPlant:
         self.state: VehicleState | None = None
         self.nudge_until_s = -math.inf
         self.nudge_n = 0.0
+        self._disturbance = (0.0, 0.0)  # the scenario's, as the loop last set it
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._plant, name)
@@ -43,14 +44,20 @@ class NudgedPlant:
         self.nudge_until_s = self._plant.time_s + NUDGE_S
 
     def set_disturbance(self, lateral_force_n: float = 0.0, yaw_moment_nm: float = 0.0) -> None:
+        self._disturbance = (float(lateral_force_n), float(yaw_moment_nm))
+
+    def _apply_disturbance(self) -> None:
+        # every step, since the loop sets the scenario's disturbance only when it has one
+        force, moment = self._disturbance
         extra = self.nudge_n if self._plant.time_s < self.nudge_until_s else 0.0
-        self._plant.set_disturbance(lateral_force_n + extra, yaw_moment_nm)
+        self._plant.set_disturbance(force + extra, moment)
 
     def reset(self, *args: Any, **kwargs: Any) -> VehicleState:
         self.state = self._plant.reset(*args, **kwargs)
         return self.state
 
     def step(self, *args: Any, **kwargs: Any) -> VehicleState:
+        self._apply_disturbance()
         self.state = self._plant.step(*args, **kwargs)
         return self.state
 

@@ -695,6 +695,8 @@ class MujocoPlant:
         self._steps += done + (1 if status != STATUS_OK else 0)
         if status != STATUS_OK:
             raise SimulationError(t0 + (done + 1) * self._dt, self._reason(status, done))
+        if write:  # the last row holds the state's signals already
+            return self._state_from_row(out[n_steps - 1].tolist())
         return self._state()
 
     # --- internals ------------------------------------------------------------------
@@ -758,6 +760,20 @@ class MujocoPlant:
             if self._tyre_forces:
                 self._ctl[C_MODE] = MODE_SPEED
         # neither given: keep the previous speed reference or torques
+
+    def _state_from_row(self, r: list[float]) -> VehicleState:
+        """The state whose ``signal_names`` row is r (positional, in VehicleState's order)."""
+        b, nw = N_BODY_SIGNALS, len(self._wheel_names)
+        return VehicleState(
+            self.time_s,
+            *r[:10],
+            self._wheel_names,
+            tuple(r[b : b + nw]),
+            tuple(r[b + nw : b + 2 * nw]),
+            tuple(r[b + 2 * nw : b + 3 * nw]),
+            tuple(r[b + 3 * nw : b + 4 * nw]),
+            r[10],
+        )
 
     def _state(self) -> VehicleState:
         row = self._row

@@ -1,0 +1,97 @@
+"""The closed loop's per-step shortcuts give what the plain definitions give.
+
+Each shortcut (one compiled call for the path errors, a preview evaluated on first use,
+the LQR law on floats, the MuJoCo state read from the step's last signal row) is checked
+against an independent computation of the same quantity.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from concic.controllers.lqr import LqrController
+from concic.core.types import Pose2D, SteerCommand
+from concic.paths import kernels
+from concic.paths.base import LazyPreview
+from concic.paths.shapes import circle, straight
+from concic.plants import make_plant
+from concic.vehicles import PRESETS
+
+
+def _remainder_wrap(angle: float) -> float:
+    wrapped = math.remainder(angle, 2.0 * math.pi)
+    return math.pi if wrapped == -math.pi else wrapped
+
+
+def test_the_compiled_wrap_is_math_remainder_bit_for_bit() -> None:
+    rng = np.random.default_rng(7)
+    edges = [k * math.pi for k in range(-9, 10)] + [0.0, -0.0, 1e-300, -1e-12, 2.0 * math.pi]
+    angles = np.concatenate([rng.uniform(-30.0, 30.0, 20000), rng.uniform(-1e5, 1e5, 5000), edges])
+    got = [kernels._wrap(float(a)) for a in angles]
+    want = [_remainder_wrap(float(a)) for a in angles]
+    assert got == want
+
+
+@pytest.mark.parametrize("path", [circle(3.0), straight(10.0)], ids=["circle", "line"])
+def test_errors_in_one_call_match_projection_then_geometry(path) -> None:
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        s0 = rng.uniform(0.0, path.length_m)
+        base = path.pose(s0)
+        d = rng.uniform(-0.3, 0.3)
+        x = base.x_m - d * math.sin(base.yaw_rad)
+        y = base.y_m + d * math.cos(base.yaw_rad)
+        yaw = base.yaw_rad + rng.uniform(-3.0, 3.0) + 2.0 * math.pi * rng.integers(-3, 4)
+        err = path.errors_xy(x, y, yaw, s0)
+        s = path.project(x, y, s0)
+        px, py, th = path.pose(s).x_m, path.pose(s).y_m, path.pose(s).yaw_rad
+        assert err.s_m == s
+        assert err.offset_m == pytest.approx(-(x - px) * math.sin(th) + (y - py) * math.cos(th))
+        assert err.heading_error_rad == pytest.approx(_remainder_wrap(yaw - th), abs=1e-12)
+        assert err.path_heading_rad == pytest.approx(th, abs=1e-12)
+        assert err.curvature_per_m == path.curvature(s)
+
+
+def test_a_lazy_preview_is_the_preview_it_stands_for() -> None:
+    path = circle(2.0)
+    lazy = path.lazy_preview(1.3, (0.5, 1.0, 2.0))
+    assert isinstance(lazy, LazyPreview) and len(lazy) == 3
+    eager = path.preview(1.3, (0.5, 1.0, 2.0))
+    assert lazy == eager and tuple(lazy) == eager and lazy[1] == eager[1]
+    assert hash(lazy) == hash(eager)
+    # a point a quarter circle ahead, from the circle's own geometry (centre (0, R))
+    ahead = path.lazy_preview(0.0, (math.pi,))[0]
+    assert (ahead.x_m, ahead.y_m) == pytest.approx((2.0, 2.0), abs=1e-9)
+
+
+@pytest.mark.parametrize("vehicle", ["concic3", "car_us"])
+def test_the_lqr_law_on_floats_is_the_matrix_law(vehicle) -> None:
+    v = PRESETS[vehicle]
+    ctrl = LqrController()
+    ctrl.plan_speeds(0.5, 3.0)
+    ctrl.reset(v, circle(5.0))
+    rng = np.random.default_rng(0)
+    for speed in rng.uniform(0.0, 4.0, 50):  # inside, between and beyond the design grid
+        x = rng.normal(size=4) * [0.1, 0.05, 0.1, 0.05]
+        k_state, k_input = rng.normal(size=2) * 0.2
+        point = ctrl.schedule.at(speed)
+        want = point.u_ff * k_input - point.gain @ (x - point.x_ff * k_state)
+        got = ctrl.schedule.law(speed, x.tolist(), k_state, k_input)
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-15)
+
+
+def test_the_mujoco_state_read_from_the_rows_is_the_state_read_from_mjdata() -> None:
+    vehicle = PRESETS["concic3"]
+    with_rows = make_plant("mujoco", vehicle, 0.001)
+    without = make_plant("mujoco", vehicle, 0.001)
+    for plant in (with_rows, without):
+        plant.reset(Pose2D(1.0, -2.0, 0.3), 1.0)
+    out = np.empty((10, len(with_rows.signal_names)))
+    for k in range(30):
+        cmd = SteerCommand(0.2 * math.sin(0.1 * k), -0.1, speed_mps=1.2)
+        a = with_rows.step(cmd, 10, out)
+        b = without.step(cmd, 10)
+        assert a == b
