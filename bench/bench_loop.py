@@ -3,12 +3,19 @@
 * ``mujoco_loop_vs_bare``: physics steps per second of a closed-loop MuJoCo run
   (the circle scenario's LQR, tyre forces, recording buffers; no files) over
   those of ``mujoco.mj_step(nstep=N)`` on the same model for the same number
-  of steps. Goal >= 0.7.
-* ``analytic_vs_python_control``: the same open-loop manoeuvre (steer sine,
-  constant drive force) on the nonlinear bicycle 3-DOF model, driven through a
-  ``ClosedLoop`` on the compiled-RK4 ``nonlinear3`` plant, against python-control's
-  ``input_output_response`` of ``concic.dynamics.nonlinear.bicycle_iosystem``.
-  Goal >= 20.
+  of steps (the model has contact friction off, so bare steps carry no tyre forces).
+  Goal >= 0.7. Also against the compiled step loop at a held command (mj_step1, the
+  tyre kernel, mj_step2, N steps in one call): what the loop around the physics costs.
+* ``analytic_vs_python_control``: the same closed loop on both sides. CONCIC III on the
+  nonlinear bicycle 3-DOF model (no steering lag) starts 0.2 m beside a straight line and
+  the shipped LQR brings it back, with the drive forces held at the rolling resistance:
+  a ``ClosedLoop`` on the compiled-RK4 ``nonlinear3`` plant (physics 1 kHz, control 100 Hz)
+  against python-control's ``input_output_response`` of ``control.interconnect`` of
+  ``concic.dynamics.nonlinear.bicycle_iosystem`` and the same LQR law as a static
+  ``nlsys`` (continuous feedback). Both trajectories are returned and compared (the
+  sampled and the continuous loop agree within a millimetre). Goal >= 20. Also reported:
+  the closed loop's real-time factor, and the same ratio for an open-loop manoeuvre (steer
+  sine, constant drive force) whose commands come from outside the loop (no goal).
 * ``per_step_vs_pythonrobotics``: time per control step of PythonRobotics'
   ``lqr_steer_control`` algorithm, re-implemented here as that script does it
   (kinematic bicycle, a discrete Riccati equation iterated every step, the
@@ -34,7 +41,7 @@ import time
 import numpy as np
 
 from concic.core.resources import scenarios_dir
-from concic.core.types import SteerCommand
+from concic.core.types import Pose2D, SteerCommand
 from concic.plants import make_plant
 from concic.run.closed_loop import ClosedLoop
 from concic.run.runner import simulate
@@ -58,19 +65,28 @@ def mujoco_loop_vs_bare() -> dict:
     n_steps = round(scenario.simulation.duration_s / scenario.simulation.physics_dt_s)
     model = plant.model
     data = mujoco.MjData(model)
-    ratios, loops, bares = [], [], []
+    # the physics as concic steps it: mj_step1, the tyre kernel, mj_step2 in the compiled
+    # loop, one call for the whole run at a held command (no controller, no Python between)
+    held = SteerCommand(0.0, 0.0, speed_mps=scenario.speed.speed_mps)
+    ratios, compiled_ratios, loops, bares, compiled = [], [], [], [], []
     for _ in range(ROUNDS):
         loop = _timed(lambda: simulate(scenario, plant=plant))
         mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
         bare = _timed(lambda: mujoco.mj_step(model, data, nstep=n_steps))
+        plant.reset(Pose2D(), scenario.speed.speed_mps)
+        step_loop = _timed(lambda: plant.step(held, n_steps))
         loops.append(loop)
         bares.append(bare)
+        compiled.append(step_loop)
         ratios.append(bare / loop)
+        compiled_ratios.append(step_loop / loop)
     return {
         "ratio": statistics.median(ratios),
         "goal": 0.7,
+        "ratio_vs_compiled_step_loop": statistics.median(compiled_ratios),
         "loop_s": min(loops),
         "bare_s": min(bares),
+        "compiled_step_loop_s": min(compiled),
         "physics_steps": n_steps,
     }
 
@@ -80,23 +96,116 @@ def _manoeuvre(duration_s: float, control_dt_s: float) -> np.ndarray:
     return 0.1 * np.sin(2.0 * math.pi * 0.5 * t)
 
 
+def _held_drive(vehicle) -> tuple[tuple[float, ...], list[float]]:
+    """Wheel torques and the (front, rear) axle forces that hold the speed about level."""
+    force_n = vehicle.rolling_resistance * vehicle.weight_n
+    driven = [w for w in vehicle.wheels() if w.driven]
+    share = force_n / len(driven)
+    n_front = sum(1 for w in driven if w.x_m > 0)
+    torque = tuple(share * vehicle.wheel_radius_m for _ in driven)
+    return torque, [share * n_front, share * (len(driven) - n_front)]
+
+
+def _paired(concic_run, python_control_run) -> tuple[list[float], list[float], list[float]]:
+    ratios, ours, theirs = [], [], []
+    for _ in range(ROUNDS):
+        a = _timed(concic_run)
+        b = _timed(python_control_run)
+        ours.append(a)
+        theirs.append(b)
+        ratios.append(b / a)
+    return ratios, ours, theirs
+
+
 def analytic_vs_python_control() -> dict:
     import control
 
+    from concic.controllers.base import guarded_speed
+    from concic.controllers.lqr import LqrController
     from concic.dynamics import nonlinear as nl
+    from concic.paths.base import wrap_angle
     from concic.paths.shapes import straight
     from concic.vehicles import PRESETS
 
     vehicle = PRESETS["concic3"]
-    duration, control_dt, dt = 5.0, 0.01, 0.001
-    steer = _manoeuvre(duration, control_dt)
-    force_n = vehicle.rolling_resistance * vehicle.weight_n  # holds the speed about level
-    torque = (force_n / 2 * vehicle.wheel_radius_m,) * 2
+    duration, control_dt, dt, offset0 = 5.0, 0.01, 0.001, 0.2
+    torque, axle_forces = _held_drive(vehicle)
+    path = straight(40.0)
+    lqr = LqrController()
+    lqr.plan_speeds(1.0, 1.0)
+    lqr.reset(vehicle, path)
+    lim = vehicle.max_steer_rad
+
+    class TorqueLqr:
+        """The LQR's steering with the drive torques held (python-control's side has no
+        speed loop)."""
+
+        def reset(self, vehicle, path) -> None:
+            pass
+
+        def __call__(self, obs) -> SteerCommand:
+            c = lqr(obs)
+            return SteerCommand(c.front_steer_rad, c.rear_steer_rad, drive_torque_nm=torque)
+
     plant = make_plant("nonlinear3", vehicle, dt, steer_lag=False)
 
-    def concic_run() -> None:
+    def concic_closed() -> np.ndarray:
         loop = ClosedLoop(
             plant,
+            path,
+            vehicle,
+            controller=TorqueLqr(),
+            duration_s=duration,
+            control_dt_s=control_dt,
+            speed_mps=1.0,
+            initial_offset_m=offset0,
+        )
+        loop.reset()
+        offsets = [loop.errors.offset_m]
+        while not loop.done:
+            offsets.append(loop.step().errors.offset_m)
+        return np.array(offsets)
+
+    params = nl.BicycleParams(vehicle)
+    vehicle_sys = nl.bicycle_iosystem(params)
+
+    def law(t, x, u, p) -> list[float]:
+        y, psi, vu, vw, om = u  # on a line along X: e_d = Y, e_theta = psi, no trim
+        v = lqr.schedule.clamp(guarded_speed(vu))
+        front = lqr.schedule.law(v, [y, vw, om, wrap_angle(psi)], 0.0, 0.0)[0]
+        return [max(-lim, min(lim, front)), 0.0]
+
+    lqr_sys = control.nlsys(
+        None,
+        law,
+        inputs=["y_m", "yaw_rad", "forward_speed_mps", "lateral_speed_mps", "yaw_rate_radps"],
+        outputs=["front_steer_rad", "rear_steer_rad"],
+        name="lqr",
+    )
+    closed = control.interconnect(
+        [vehicle_sys, lqr_sys],
+        inplist=["front_drive_force_n", "rear_drive_force_n", "lateral_force_n", "yaw_moment_nm"],
+        outlist=list(vehicle_sys.output_labels),
+    )
+    t = dt * np.arange(round(duration / dt) + 1)
+    u = np.vstack([np.full_like(t, axle_forces[0]), np.full_like(t, axle_forces[1])] + [0 * t] * 2)
+    x0 = np.zeros(closed.nstates)
+    x0[nl.I_VU], x0[nl.I_Y] = 1.0, offset0
+
+    def python_control_closed() -> np.ndarray:
+        return control.input_output_response(closed, t, u, x0).outputs[nl.I_Y]
+
+    ours_y = concic_closed()  # compile
+    theirs_y = python_control_closed()[:: round(control_dt / dt)]
+    ratios, ours, theirs = _paired(concic_closed, python_control_closed)
+
+    # the open-loop manoeuvre, commands from outside the loop
+    steer = _manoeuvre(duration, control_dt)
+    open_plant = make_plant("nonlinear3", vehicle, dt, steer_lag=False)
+
+    def concic_open() -> None:
+        loop = ClosedLoop(
+            open_plant,
             straight(20.0),
             vehicle,
             duration_s=duration,
@@ -108,37 +217,29 @@ def analytic_vs_python_control() -> dict:
         for d in steer:
             loop.step(SteerCommand(float(d), float(-d), drive_torque_nm=torque))
 
-    params = nl.BicycleParams(vehicle)
-    system = nl.bicycle_iosystem(params)
-    t = dt * np.arange(round(duration / dt) + 1)
     held = np.repeat(steer, round(control_dt / dt))
     held = np.append(held, held[-1])
-    n_front = sum(1 for w in vehicle.wheels() if w.driven and w.x_m > 0)
-    share = force_n / sum(1 for w in vehicle.wheels() if w.driven)
-    u = np.vstack(
-        [held, -held, np.full_like(t, share * n_front), np.full_like(t, share * (2 - n_front))]
+    u_open = np.vstack(
+        [held, -held, np.full_like(t, axle_forces[0]), np.full_like(t, axle_forces[1])]
         + [np.zeros_like(t)] * 2
     )
-    x0 = np.zeros(len(nl.bicycle_state_names(params)))
-    x0[nl.I_VU] = 1.0
+    x0_open = np.zeros(len(nl.bicycle_state_names(params)))
+    x0_open[nl.I_VU] = 1.0
 
-    def python_control_run() -> None:
-        control.input_output_response(system, t, u, x0)
+    def python_control_open() -> None:
+        control.input_output_response(vehicle_sys, t, u_open, x0_open)
 
-    concic_run()  # compile
-    ratios, ours, theirs = [], [], []
-    for _ in range(ROUNDS):
-        a = _timed(concic_run)
-        b = _timed(python_control_run)
-        ours.append(a)
-        theirs.append(b)
-        ratios.append(b / a)
+    concic_open()  # compile
+    open_ratios, open_ours, _ = _paired(concic_open, python_control_open)
     return {
         "ratio": statistics.median(ratios),
         "goal": 20.0,
         "concic_s": min(ours),
         "python_control_s": min(theirs),
+        "max_offset_difference_m": float(np.max(np.abs(ours_y - theirs_y[: len(ours_y)]))),
         "concic_x_real_time": duration / min(ours),
+        "open_loop_ratio": statistics.median(open_ratios),
+        "open_loop_concic_x_real_time": duration / min(open_ours),
     }
 
 

@@ -113,8 +113,8 @@ class SpeedSchedule:
         i = bisect.bisect_right(grid, v) - 1
         i = min(max(i, 0), len(grid) - 2)
         w = (v - grid[i]) / (grid[i + 1] - grid[i])
-        lo, hi = self._rows[i], self._rows[i + 1]
-        return v, [(1 - w) * a + w * b for a, b in zip(lo, hi, strict=True)]
+        lo, hi, stay = self._rows[i], self._rows[i + 1], 1.0 - w
+        return v, [stay * a + w * b for a, b in zip(lo, hi)]  # noqa: B905 (rows of one table)
 
     def at(self, speed_mps: float) -> GainPoint:
         v, row = self._row(speed_mps)

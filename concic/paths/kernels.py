@@ -191,3 +191,31 @@ def tracking_errors(table, closed, max_spacing, x_m, y_m, yaw_rad, has_hint, hin
         table, closed, max_spacing, x_m, y_m, has_hint, hint_s, window_m
     )
     return s, offset, _wrap(yaw_rad - th), kappa, _wrap(th)
+
+
+@numba.njit(cache=True)
+def project_rows(table, closed, x, y, yaw, s_hint, out):
+    """(s, e_d, e_theta, kappa) of many poses into out (4, n): five Newton steps from each
+    row's hint (the last control instant's arc length), so every row stays on its branch."""
+    n = table.shape[1]
+    length = table[0, n - 1]
+    two_pi = 2.0 * math.pi
+    for r in range(x.shape[0]):
+        s = s_hint[r]
+        for _ in range(5):
+            px, py, th, kappa = state_at(table, closed, s)
+            c, sn = math.cos(th), math.sin(th)
+            dx, dy = x[r] - px, y[r] - py
+            along = dx * c + dy * sn
+            offset = -dx * sn + dy * c
+            denom = 1.0 - kappa * offset
+            step = along / denom if denom > 0.2 else along
+            s += max(-0.5, min(0.5, step))
+            if not closed:
+                s = min(max(s, 0.0), length)
+        px, py, th, kappa = state_at(table, closed, s)
+        out[0, r] = _normalise(closed, length, s)
+        out[1, r] = -(x[r] - px) * math.sin(th) + (y[r] - py) * math.cos(th)
+        # into [-pi, pi), numpy's floor remainder as the vectorised definition had it
+        out[2, r] = (yaw[r] - th + math.pi) % two_pi - math.pi
+        out[3, r] = kappa

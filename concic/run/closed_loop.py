@@ -45,6 +45,7 @@ from typing import Any
 import numpy as np
 
 from concic.core.errors import InputError, SimulationError
+from concic.core.threads import single_blas_thread
 from concic.core.types import (
     Command,
     Observation,
@@ -207,7 +208,10 @@ class ClosedLoop:
         self._speed_reference = speed_reference
         self._measure = measure
         self._disturbance = disturbance
-        self._observers = list(observers)
+        self._observers: list[Any] = []
+        self._step_hooks: list[Callable[[ClosedLoop, StepResult], None]] = []
+        for observer in observers:
+            self.add_observer(observer)
         self.signal_names = signal_names(tuple(plant.wheel_names))
         self._rows = (
             np.empty((self.steps_per_control, len(self.signal_names))) if physics_rows else None
@@ -232,6 +236,9 @@ class ClosedLoop:
 
     def add_observer(self, observer: Any) -> None:
         self._observers.append(observer)
+        hook = getattr(observer, "on_step", None)
+        if hook is not None:
+            self._step_hooks.append(hook)
 
     def reset(self, seed: int | None = None) -> Observation:
         """Start over at t = 0; ``seed`` reseeds a controller or sensor that takes one.
@@ -244,10 +251,11 @@ class ClosedLoop:
                 reseed = getattr(part, "seed", None)
                 if callable(reseed):
                     reseed(seed)
-        if self.controller is not None:
-            self.controller.reset(self.vehicle, self.path)
         pose = start_pose(self.path, self.initial_offset_m, self.initial_heading_error_rad)
-        state = self.plant.reset(pose, self.speed_mps)
+        with single_blas_thread():  # a controller's design: small Riccati and eigen problems
+            if self.controller is not None:
+                self.controller.reset(self.vehicle, self.path)
+            state = self.plant.reset(pose, self.speed_mps)
         self._tracker = PathTracker(self.path, s_start_m=0.0)
         self.step_count = 0
         self.stop_reason = None
@@ -292,10 +300,8 @@ class ClosedLoop:
             stop_reason=reason,
             physics_rows=self._rows,
         )
-        for obs in self._observers:
-            hook = getattr(obs, "on_step", None)
-            if hook is not None:
-                hook(self, result)
+        for hook in self._step_hooks:
+            hook(self, result)
         return result
 
     # --- internals ------------------------------------------------------------------

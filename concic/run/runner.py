@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from concic.core.errors import InputError, ParameterError, SimulationError
+from concic.core.threads import single_blas_thread
 from concic.core.types import Observation, SteerCommand, signal_names, state_to_row
 from concic.io.provenance import git_revision
 from concic.paths.projection import project_rows
@@ -347,9 +348,10 @@ def simulate(
     error_text = None
     wall0 = time.perf_counter()
     try:
-        loop.reset()
-        while not loop.done:
-            loop.step()
+        with single_blas_thread():
+            loop.reset()
+            while not loop.done:
+                loop.step()
         t_stop = loop.state.time_s
         if loop.stop_reason == "max_offset":
             status = "left_path"
