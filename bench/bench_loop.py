@@ -1,7 +1,8 @@
 """The closed loop's speed, as ratios against baselines measured in the same run (issue 11).
 
 * ``mujoco_loop_vs_bare``: physics steps per second of a closed-loop MuJoCo run
-  (the circle scenario's LQR, tyre forces, recording buffers; no files) over
+  (the circle scenario, 40 s: the LQR's design, tyre forces, recording buffers, the
+  summary; no files) over
   those of ``mujoco.mj_step(nstep=N)`` on the same model for the same number
   of steps (the model has contact friction off, so bare steps carry no tyre forces).
   Goal >= 0.7. Also against the compiled step loop at a held command (mj_step1, the
@@ -59,7 +60,8 @@ def _timed(fn) -> float:
 def mujoco_loop_vs_bare() -> dict:
     import mujoco
 
-    scenario = load_scenario(scenarios_dir() / "circle.toml", ("simulation.duration_s=10.0",))
+    # the shipped 40 s run, the one the issue measured (40 000 physics steps)
+    scenario = load_scenario(scenarios_dir() / "circle.toml")
     plant = make_plant("mujoco", scenario.vehicle, scenario.simulation.physics_dt_s)
     simulate(scenario, plant=plant)  # compile
     n_steps = round(scenario.simulation.duration_s / scenario.simulation.physics_dt_s)

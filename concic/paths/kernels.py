@@ -195,8 +195,9 @@ def tracking_errors(table, closed, max_spacing, x_m, y_m, yaw_rad, has_hint, hin
 
 @numba.njit(cache=True)
 def project_rows(table, closed, x, y, yaw, s_hint, out):
-    """(s, e_d, e_theta, kappa) of many poses into out (4, n): five Newton steps from each
-    row's hint (the last control instant's arc length), so every row stays on its branch."""
+    """(s, e_d, e_theta, kappa) of many poses into out (4, n): up to five Newton steps from
+    each row's hint (the last control instant's arc length), so every row stays on its
+    branch."""
     n = table.shape[1]
     length = table[0, n - 1]
     two_pi = 2.0 * math.pi
@@ -209,10 +210,12 @@ def project_rows(table, closed, x, y, yaw, s_hint, out):
             along = dx * c + dy * sn
             offset = -dx * sn + dy * c
             denom = 1.0 - kappa * offset
-            step = along / denom if denom > 0.2 else along
-            s += max(-0.5, min(0.5, step))
+            step = max(-0.5, min(0.5, along / denom if denom > 0.2 else along))
+            s += step
             if not closed:
                 s = min(max(s, 0.0), length)
+            if abs(step) < 1e-13:  # Newton from a hint a control step old: converged
+                break
         px, py, th, kappa = state_at(table, closed, s)
         out[0, r] = _normalise(closed, length, s)
         out[1, r] = -(x[r] - px) * math.sin(th) + (y[r] - py) * math.cos(th)

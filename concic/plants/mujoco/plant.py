@@ -558,6 +558,8 @@ class MujocoPlant:
             if wd.parts.steer_joint and wd.spec.steered is not None:
                 actuator = m.actuator(wd.parts.steer_joint).id
                 self._steer_act.setdefault(wd.spec.steered, []).append(actuator)
+        self._front_act = tuple(self._steer_act.get(Axle.FRONT, ()))
+        self._rear_act = tuple(self._steer_act.get(Axle.REAR, ()))
         self._driven = [i for i, wd in enumerate(self.designs) if wd.spec.driven]
         ctl = np.zeros(N_C)
         ctl[C_KP] = 2.0 * speed_bw
@@ -737,12 +739,14 @@ class MujocoPlant:
                 f"{type(command).__name__}",
             )
         lim = v.max_steer_rad
-        for axle, value in (
-            (Axle.FRONT, command.front_steer_rad),
-            (Axle.REAR, command.rear_steer_rad),
-        ):
-            for actuator in self._steer_act.get(axle, ()):
-                ctrl[actuator] = min(max(float(value), -lim), lim)
+        if self._front_act:
+            front = min(max(float(command.front_steer_rad), -lim), lim)
+            for actuator in self._front_act:
+                ctrl[actuator] = front
+        if self._rear_act:
+            rear = min(max(float(command.rear_steer_rad), -lim), lim)
+            for actuator in self._rear_act:
+                ctrl[actuator] = rear
         if command.drive_torque_nm is not None:
             torques = tuple(command.drive_torque_nm)
             if len(torques) != len(self._driven):
