@@ -177,3 +177,43 @@ def test_row_projection_compiled_is_the_numpy_definition(path) -> None:
     want = _numpy_project_rows(path, x, y, yaw, hint)
     for g, w in zip(got, want, strict=True):
         np.testing.assert_allclose(g, w, rtol=0, atol=1e-12)
+
+
+class _Ramp:
+    """Steers 1 mrad more every control step and asks for a speed that says which step."""
+
+    def reset(self, vehicle, path) -> None:
+        self.k = 0
+
+    def __call__(self, obs) -> SteerCommand:
+        cmd = SteerCommand(1e-3 * self.k, -1e-3 * self.k, speed_mps=1.0 + 1e-4 * self.k)
+        self.k += 1
+        return cmd
+
+
+def test_the_run_holds_each_control_step_s_command_over_its_physics_rows() -> None:
+    from concic.run.runner import simulate
+    from concic.run.scenario import scenario_from_mapping
+
+    scenario = scenario_from_mapping(
+        {
+            "name": "ramp",
+            "plant": "kinematic",
+            "vehicle": {"preset": "concic3"},
+            "path": {"shape": "line", "length_m": 20.0},
+            "speed": {"speed_mps": 1.0},
+            "controller": {"name": "lqr"},
+            "simulation": {"duration_s": 0.5, "control_dt_s": 0.02, "physics_dt_s": 0.005},
+        },
+        "ramp",
+    )
+    result = simulate(scenario, controller=_Ramp())
+    n_sub, n_ctrl = 4, 25
+    assert len(result.time_s) == 1 + n_sub * n_ctrl
+    np.testing.assert_allclose(result.control_time_s, 0.02 * np.arange(n_ctrl), atol=1e-12)
+    for k in range(n_ctrl):
+        rows = slice(1 + k * n_sub, 1 + (k + 1) * n_sub)
+        assert np.all(result.front_steer_cmd_rad[rows] == 1e-3 * k)
+        assert np.all(result.rear_steer_cmd_rad[rows] == -1e-3 * k)
+        assert np.all(result.speed_cmd_mps[rows] == 1.0 + 1e-4 * k)
+    assert result.front_steer_cmd_rad[0] == 0.0  # the initial row carries the first command
