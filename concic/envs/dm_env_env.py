@@ -5,6 +5,9 @@ observation array, a scalar reward, discount 1 (0 once the task terminates:
 left the path, reached its end or diverged; 1 at truncation by the scenario's
 duration). A ``step`` after the last one starts a new episode, as dm_env asks.
 Each episode's sensor noise is drawn from ``numpy.random.default_rng(seed)``.
+Observation bounds and clipping: ``concic.envs.bounds`` (a clipped value is in
+``env.task.last_clipped``). ``record_to=FOLDER`` records every episode as a run
+folder ``concic replay`` opens (``concic.envs.episode_recording``).
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ class DmPathTrackingEnv(dm_env.Environment):
         speed_command: bool = False,
         reward_weights: RewardWeights | None = None,
         max_offset_m: float | None = None,
+        record_to: str | Path | None = None,
     ) -> None:
         self.task = PathTrackingTask(
             scenario,
@@ -39,6 +43,7 @@ class DmPathTrackingEnv(dm_env.Environment):
             speed_command=speed_command,
             reward_weights=reward_weights,
             max_offset_m=max_offset_m,
+            record_to=record_to,
         )
         self._rng = np.random.default_rng(seed)
         self._needs_reset = True
@@ -63,9 +68,12 @@ class DmPathTrackingEnv(dm_env.Environment):
         """The scenario's own controller's action for the current observation."""
         return self.task.policy_action()
 
-    def observation_spec(self) -> specs.Array:
-        n = len(self.task.observation_names)
-        return specs.Array((n,), np.float64, name="observation")
+    def observation_spec(self) -> specs.BoundedArray:
+        low, high = self.task.observation_bounds()
+        return specs.BoundedArray(low.shape, np.float64, low, high, name="observation")
+
+    def close(self) -> None:
+        self.task.close()
 
     def action_spec(self) -> specs.BoundedArray:
         n = self.task.action_size

@@ -10,17 +10,24 @@ rear one where the vehicle steers its rear axle, each scaled by
 speed ``(a + 1) / 2 * max_speed_mps``. Otherwise the scenario's speed
 reference is held.
 
-Observation (``OBSERVATION_NAMES``, float64, bounds in ``observation_bounds``):
-the measured offset e_d (m) and heading error e_theta (rad, in [-pi, pi]), the
-body velocities V_u, V_w (m/s) and Omega (rad/s), the steer angles (rad, in
-[-pi/2, pi/2]) and the path curvature (1/m) at each of the controller's
-preview distances. Offsets, speeds and curvatures are unbounded (inf).
+Observation (``observation_names``, float64): the measured offset e_d (m)
+and heading error e_theta (rad), the body velocities V_u, V_w (m/s) and Omega
+(rad/s), the steer angles (rad) and the path curvature (1/m) at each of the
+controller's preview distances. Every component has a finite, physically
+argued bound (``concic.envs.bounds``; ``observation_bounds``); a value beyond
+its bound (Gaussian sensor noise, a dynamic plant sliding far past the
+kinematic yaw rate) is clipped to it and reported unclipped in
+``info["clipped"]`` (``last_clipped`` for dm_env users).
 
 Reward per control step: ``-(w_offset e_d^2 + w_heading e_theta^2 + w_steer
 sum (delta_cmd / max_steer)^2)`` on the true errors, weights from
 ``RewardWeights``. Terminated when |e_d| exceeds ``max_offset_m`` (the
 scenario's, else 1 m), at an open path's end, or when the simulation diverges
 (``info["diverged"]`` holds the reason); truncated at the scenario's duration.
+
+Recording: with ``record_to`` (a folder) every episode is written as a run
+folder ``concic replay`` opens like a ``concic run`` recording
+(``concic.envs.episode_recording``); ``recorded_episodes`` lists them.
 """
 
 from __future__ import annotations
@@ -36,20 +43,12 @@ import numpy as np
 
 from concic.core.errors import InputError, SimulationError
 from concic.core.types import SteerCommand
+from concic.envs.bounds import BASE_OBSERVATION_NAMES, observation_high, path_max_curvature
 from concic.paths import wrap_angle
 from concic.run.scenario import Scenario, load_scenario
 from concic.vehicles import Axle, Layout
 
 DEFAULT_MAX_OFFSET_M = 1.0
-BASE_OBSERVATION_NAMES = (
-    "offset_m",
-    "heading_error_rad",
-    "forward_speed_mps",
-    "lateral_speed_mps",
-    "yaw_rate_radps",
-    "front_steer_rad",
-    "rear_steer_rad",
-)
 
 
 @dataclass(frozen=True)
@@ -94,6 +93,7 @@ class PathTrackingTask:
         speed_command: bool = False,
         reward_weights: RewardWeights | None = None,
         max_offset_m: float | None = None,
+        record_to: str | Path | None = None,
     ) -> None:
         from concic.run.runner import make_scenario_plant
 
@@ -107,6 +107,15 @@ class PathTrackingTask:
         self.weights = reward_weights or RewardWeights()
         limit = max_offset_m if max_offset_m is not None else self.scenario.simulation.max_offset_m
         self.max_offset_m = float(limit) if limit is not None else DEFAULT_MAX_OFFSET_M
+        if not (math.isfinite(self.max_offset_m) and self.max_offset_m > 0.0):
+            raise InputError("environment", "max_offset_m", f"must be > 0, got {limit!r}")
+        if abs(self.scenario.initial.offset_m) >= self.max_offset_m:
+            raise InputError(
+                self.scenario.source,
+                "initial.offset_m",
+                f"must be inside the episode's max_offset_m {self.max_offset_m:g} m, "
+                f"got {self.scenario.initial.offset_m:g} m (the episode would end at reset)",
+            )
         self.scenario = _with_max_offset(self.scenario, self.max_offset_m)
         self.rear = Axle.REAR in vehicle.steered_axles
         # the steering misalignment acts on an agent's command as on the controller's
@@ -115,20 +124,32 @@ class PathTrackingTask:
         self.action_size = 1 + int(self.rear) + int(speed_command)
         self.plant = make_scenario_plant(self.scenario)  # built once, reset each episode
         self.loop: Any = None
+        self.run: Any = None
         self._build(self.scenario.seed)
         self.preview_m = tuple(self.loop.preview_distances_m)
         self.observation_names = BASE_OBSERVATION_NAMES + tuple(
             f"preview_curvature_{d:g}m_per_m" for d in self.preview_m
         )
+        self._high = observation_high(
+            self.scenario, self.max_offset_m, path_max_curvature(self.loop.path), self.preview_m
+        )
         self.last_observation = np.zeros(len(self.observation_names))
+        self.last_clipped: dict[str, float] = {}
+        self.recorder = None
+        if record_to is not None:
+            from concic.envs.episode_recording import EpisodeRecorder
+
+            self.recorder = EpisodeRecorder(record_to, self.scenario, self.plant)
 
     # --- spaces -----------------------------------------------------------------------
     def observation_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        n = len(self.observation_names)
-        low, high = np.full(n, -np.inf), np.full(n, np.inf)
-        low[1], high[1] = -math.pi, math.pi
-        low[5:7], high[5:7] = -0.5 * math.pi, 0.5 * math.pi
-        return low, high
+        """(low, high) of every observation component (``concic.envs.bounds``)."""
+        return -self._high.copy(), self._high.copy()
+
+    @property
+    def recorded_episodes(self) -> list[Path]:
+        """The run folders of the episodes recorded so far (``record_to``)."""
+        return list(self.recorder.episodes) if self.recorder is not None else []
 
     # --- episodes ---------------------------------------------------------------------
     def _build(self, seed: int) -> None:
@@ -140,7 +161,11 @@ class PathTrackingTask:
     def reset(self, seed: int) -> np.ndarray:
         """A new episode whose sensor noise is drawn from ``seed``."""
         self._build(seed)
+        if self.recorder is not None:
+            self.run.previews = {}  # the run observer keeps the preview points to record
         self.loop.reset()
+        if self.recorder is not None:  # after the reset: a refused reset writes nothing
+            self.recorder.start(self.loop, self.run, seed)
         self.last_observation = self._vector(self.loop.observation)
         return self.last_observation
 
@@ -165,7 +190,11 @@ class PathTrackingTask:
             result = self.loop.step(command)
         except SimulationError as err:
             info["diverged"] = f"at t = {err.time_s:.4f} s: {err.reason}"
-            return self.last_observation, -self._penalty_bound(), True, False, info
+            reward = -self._penalty_bound()
+            if self.recorder is not None:
+                self.recorder.add_reward(err.time_s, reward)
+                self.recorder.finish("diverged", info["diverged"])
+            return self.last_observation, reward, True, False, info
         errors = result.errors
         lim = self.vehicle.max_steer_rad
         front = command.front_steer_rad - self.steer_offset_rad
@@ -177,8 +206,32 @@ class PathTrackingTask:
             + w.steer * effort
         )
         self.last_observation = self._vector(result.observation)
-        info.update(time_s=result.observation.time_s, stop_reason=result.stop_reason)
+        t = result.observation.time_s
+        info.update(time_s=t, stop_reason=result.stop_reason)
+        if self.last_clipped:
+            info["clipped"] = dict(self.last_clipped)
+        if self.recorder is not None:
+            self.recorder.add_reward(t, float(reward))
+            if result.done:
+                self.recorder.finish(*self._end_status(result))
         return self.last_observation, float(reward), result.terminated, result.truncated, info
+
+    def _end_status(self, result: Any) -> tuple[str, str]:
+        """The run summary's status and reason for an episode's end (as ``concic run``)."""
+        t = result.observation.time_s
+        if result.stop_reason == "max_offset":
+            return "left_path", (
+                f"|offset| {abs(result.errors.offset_m):.3g} m exceeded max_offset_m "
+                f"{self.max_offset_m:g} m at t = {t:.3f} s"
+            )
+        if result.stop_reason == "path_end":
+            return "completed", f"reached the end of the path at t = {t:.3f} s"
+        return "completed", "ran the scenario's full duration"
+
+    def close(self) -> None:
+        """Close an episode still being recorded (its summary says it was cut short)."""
+        if self.recorder is not None:
+            self.recorder.close()
 
     def _penalty_bound(self) -> float:
         """The reward of a diverged step: the worst a step on the path can score."""
@@ -208,7 +261,11 @@ class PathTrackingTask:
             st.front_steer_rad,
             st.rear_steer_rad,
         ]
-        return np.array(head + [p.curvature_per_m for p in obs.preview], dtype=float)
+        raw = np.array(head + [p.curvature_per_m for p in obs.preview], dtype=float)
+        vec = np.clip(raw, -self._high, self._high)
+        beyond = np.flatnonzero(vec != raw)
+        self.last_clipped = {self.observation_names[i]: float(raw[i]) for i in beyond}
+        return vec
 
 
 def _with_max_offset(scenario: Scenario, max_offset_m: float) -> Scenario:
