@@ -38,7 +38,8 @@ EPISODE_PREFIX = "episode-"
 @dataclass
 class _Episode:
     index: int
-    seed: int
+    scenario: Scenario  # the environment's, with the episode's seed
+    resolved: str
     run_dir: Path
     loop: Any
     run: Any
@@ -53,21 +54,20 @@ class _Episode:
 class EpisodeRecorder:
     """Records every episode of one environment under ``folder`` (see the module docstring)."""
 
-    def __init__(self, folder: str | Path, scenario: Scenario, plant: Any) -> None:
+    def __init__(self, folder: str | Path, plant: Any) -> None:
         self.folder = Path(folder)
         if self.folder.exists() and not self.folder.is_dir():
             raise InputError(str(self.folder), "record_to", "is a file; give a folder")
-        self.scenario = scenario
         self.plant = plant
-        self.resolved = scenario.to_toml()
         self.episodes: list[Path] = []  # the run folders written, in order
         self._current: _Episode | None = None
         self._revision: str | None = None
         self._geometry: Any = None
 
     # --- episodes -----------------------------------------------------------------------
-    def start(self, loop: Any, run: Any, seed: int) -> Path:
-        """Begin recording the episode ``loop`` has just been reset to; returns its folder."""
+    def start(self, scenario: Scenario, loop: Any, run: Any) -> Path:
+        """Begin recording the episode ``loop`` (built from ``scenario``, whose seed is the
+        episode's) has just been reset to; returns its folder."""
         from concic.io.provenance import git_revision
         from concic.io.recording import RunRecorder
         from concic.run.runner import vehicle_geometry
@@ -75,18 +75,19 @@ class EpisodeRecorder:
         if self._current is not None:
             self.finish("interrupted", self._cut_short("reset"))
         if self._geometry is None:  # once: the plant and its geometry outlive the episodes
-            self._geometry = vehicle_geometry(self.scenario, self.plant)
+            self._geometry = vehicle_geometry(scenario, self.plant)
             self._revision = git_revision()
         run_dir, index = self._new_dir()
-        (run_dir / "scenario.toml").write_text(self.resolved)
+        resolved = scenario.to_toml()
+        (run_dir / "scenario.toml").write_text(resolved)
         recorder = RunRecorder(
             run_dir / "run.rrd",
-            recording_name=f"{self.scenario.name} {run_dir.name}",
+            recording_name=f"{scenario.name} {run_dir.name}",
             geometry=self._geometry,
-            record_3d_hz=self.scenario.simulation.record_3d_hz,
+            record_3d_hz=scenario.simulation.record_3d_hz,
         )
-        self._record_static(recorder)
-        self._current = _Episode(index, int(seed), run_dir, loop, run, recorder)
+        self._record_static(recorder, scenario, resolved)
+        self._current = _Episode(index, scenario, resolved, run_dir, loop, run, recorder)
         run.flush = self._flush  # the run observer's periodic flush, as in the runner
         self.episodes.append(run_dir)
         return run_dir
@@ -109,25 +110,26 @@ class EpisodeRecorder:
             ep.recorder.close()
         rewards = np.asarray(ep.reward, dtype=float)
         buf = ep.run.buf
+        sc = ep.scenario
         summary = {
-            "scenario": self.scenario.name,
+            "scenario": sc.name,
             "status": status,
             "reason": reason,
             "end_time_s": float(buf.time[buf.rows - 1]),
-            "plant": self.scenario.plant,
+            "plant": sc.plant,
             "controller": "agent (concic.envs)",
-            "scenario_controller": self.scenario.controller.name,
-            "vehicle": self.scenario.vehicle.name,
+            "scenario_controller": sc.controller.name,
+            "vehicle": sc.vehicle.name,
             "episode": {
                 "index": ep.index,
-                "seed": ep.seed,
+                "seed": sc.seed,
                 "steps": len(rewards),
                 "return": float(rewards.sum()),
             },
             "recording": str(ep.run_dir / "run.rrd"),
             "concic_version": _version(),
             "git_revision": self._revision,
-            "resolved_scenario": self.scenario.to_dict(),
+            "resolved_scenario": sc.to_dict(),
         }
         (ep.run_dir / "summary.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
         return ep.run_dir
@@ -159,13 +161,12 @@ class EpisodeRecorder:
                 "record_to", f"cannot create an episode folder in {self.folder}: {err.strerror}"
             ) from None
 
-    def _record_static(self, recorder: Any) -> None:
+    def _record_static(self, recorder: Any, sc: Scenario, resolved: str) -> None:
         """What ``concic run`` logs before a run: the path, steer limits, scenario, provenance."""
-        sc = self.scenario
         path = build_path(sc.path, sc.source)
         recorder.log_path(np.column_stack([path.x_m, path.y_m]))
         recorder.log_steer_limits(sc.vehicle.max_steer_rad, sc.simulation.duration_s)
-        recorder.log_text("meta/scenario", f"```toml\n{self.resolved}```", markdown=True)
+        recorder.log_text("meta/scenario", f"```toml\n{resolved}```", markdown=True)
         recorder.log_text(
             "meta/vehicle", json.dumps(sc.vehicle.to_dict(derived=True), indent=2, default=str)
         )

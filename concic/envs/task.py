@@ -139,7 +139,7 @@ class PathTrackingTask:
         if record_to is not None:
             from concic.envs.episode_recording import EpisodeRecorder
 
-            self.recorder = EpisodeRecorder(record_to, self.scenario, self.plant)
+            self.recorder = EpisodeRecorder(record_to, self.plant)
 
     # --- spaces -----------------------------------------------------------------------
     def observation_bounds(self) -> tuple[np.ndarray, np.ndarray]:
@@ -155,8 +155,8 @@ class PathTrackingTask:
     def _build(self, seed: int) -> None:
         from concic.run.runner import build_loop
 
-        scenario = dataclasses.replace(self.scenario, seed=int(seed))
-        self.loop, self.run = build_loop(scenario, plant=self.plant)
+        self.episode_scenario = dataclasses.replace(self.scenario, seed=int(seed))
+        self.loop, self.run = build_loop(self.episode_scenario, plant=self.plant)
 
     def reset(self, seed: int) -> np.ndarray:
         """A new episode whose sensor noise is drawn from ``seed``."""
@@ -165,7 +165,7 @@ class PathTrackingTask:
             self.run.previews = {}  # the run observer keeps the preview points to record
         self.loop.reset()
         if self.recorder is not None:  # after the reset: a refused reset writes nothing
-            self.recorder.start(self.loop, self.run, seed)
+            self.recorder.start(self.episode_scenario, self.loop, self.run)
         self.last_observation = self._vector(self.loop.observation)
         return self.last_observation
 
