@@ -1,9 +1,11 @@
 """Drive the path-tracking environment with the scenario's LQR and with a random policy.
 
-    python examples/env_policies.py [SCENARIO] [--episodes N]
+    python examples/env_policies.py [SCENARIO] [--episodes N] [--duration S] [--set K=V]
 
-SCENARIO is a shipped scenario's name or a file (default: circle, on the
-kinematic plant for speed). Prints each policy's return per episode.
+SCENARIO is a shipped scenario's name (found among the installed ones, so the
+script runs from any folder and from a wheel install with ``concic[rl]``) or a
+file (default: circle, on the kinematic plant for speed). Prints each policy's
+return per episode.
 """
 
 from __future__ import annotations
@@ -30,9 +32,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("scenario", nargs="?", default="circle")
     parser.add_argument("--episodes", type=int, default=2)
+    parser.add_argument("--duration", type=float, default=10.0, help="episode length (s)")
     parser.add_argument("--set", action="append", default=["plant=kinematic"])
     args = parser.parse_args()
-    overrides = (*args.set, "simulation.duration_s=10.0")
+    overrides = (*args.set, f"simulation.duration_s={args.duration:g}")
     env = PathTrackingEnv(args.scenario, overrides)
     rng = np.random.default_rng(0)
     policies = {

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -36,6 +37,12 @@ def _drive(env: PathTrackingEnv, policy, seed: int = 0):
         rewards.append(reward)
         if terminated or truncated:
             return np.array(measured), np.array(true), np.array(rewards), info
+
+
+def _blocks(entities) -> set[str]:
+    """Entity names with the trace's block numbers folded: one block per flush, and flushes
+    also follow the wall clock (a loaded machine makes more)."""
+    return {re.sub(r"^/world/trace/\d+$", "/world/trace/*", e) for e in entities}
 
 
 def _at(series, name: str, times: np.ndarray) -> np.ndarray:
@@ -71,7 +78,7 @@ def test_an_lqr_episode_is_recorded_as_concic_run_records_the_same_scenario(tmp_
     # the same entities (3D scene, path, preview, meta) and the same timeline
     a, b = describe(episode / "run.rrd"), describe(run.run_dir / "run.rrd")
     assert set(a.temporal) == set(b.temporal) | {"/series/episode"}
-    assert set(a.static) == set(b.static)
+    assert _blocks(a.static) == _blocks(b.static)
     assert a.time_range_s == b.time_range_s
     assert (episode / "scenario.toml").read_text() == (run.run_dir / "scenario.toml").read_text()
 

@@ -54,11 +54,14 @@ class _Episode:
 class EpisodeRecorder:
     """Records every episode of one environment under ``folder`` (see the module docstring)."""
 
-    def __init__(self, folder: str | Path, plant: Any) -> None:
+    def __init__(
+        self, folder: str | Path, plant: Any, *, controller: str = "agent (concic.envs)"
+    ) -> None:
         self.folder = Path(folder)
         if self.folder.exists() and not self.folder.is_dir():
             raise InputError(str(self.folder), "record_to", "is a file; give a folder")
         self.plant = plant
+        self.controller = controller  # who acted, for the summary
         self.episodes: list[Path] = []  # the run folders written, in order
         self._current: _Episode | None = None
         self._revision: str | None = None
@@ -66,8 +69,10 @@ class EpisodeRecorder:
 
     # --- episodes -----------------------------------------------------------------------
     def start(self, scenario: Scenario, loop: Any, run: Any) -> Path:
-        """Begin recording the episode ``loop`` (built from ``scenario``, whose seed is the
-        episode's) has just been reset to; returns its folder."""
+        """Begin recording the episode of ``loop`` and ``run`` (the ``build_loop`` pair of
+        ``scenario``, whose seed is the episode's), reset and possibly stepped already:
+        everything since the reset is in the run arrays and goes into the recording (the
+        preview points from now on). Returns the episode's folder."""
         from concic.io.provenance import git_revision
         from concic.io.recording import RunRecorder
         from concic.run.runner import vehicle_geometry
@@ -88,6 +93,9 @@ class EpisodeRecorder:
         )
         self._record_static(recorder, scenario, resolved)
         self._current = _Episode(index, scenario, resolved, run_dir, loop, run, recorder)
+        if run.previews is None:  # the run observer keeps the preview points from now on
+            obs = loop.observation
+            run.previews = {loop.step_count: [(p.x_m, p.y_m) for p in obs.preview]}
         run.flush = self._flush  # the run observer's periodic flush, as in the runner
         self.episodes.append(run_dir)
         return run_dir
@@ -117,14 +125,14 @@ class EpisodeRecorder:
             "reason": reason,
             "end_time_s": float(buf.time[buf.rows - 1]),
             "plant": sc.plant,
-            "controller": "agent (concic.envs)",
+            "controller": self.controller,
             "scenario_controller": sc.controller.name,
             "vehicle": sc.vehicle.name,
             "episode": {
                 "index": ep.index,
                 "seed": sc.seed,
-                "steps": len(rewards),
-                "return": float(rewards.sum()),
+                "steps": int(ep.loop.step_count),
+                "return": float(rewards.sum()) if len(rewards) else None,
             },
             "recording": str(ep.run_dir / "run.rrd"),
             "concic_version": _version(),

@@ -161,8 +161,6 @@ class PathTrackingTask:
     def reset(self, seed: int) -> np.ndarray:
         """A new episode whose sensor noise is drawn from ``seed``."""
         self._build(seed)
-        if self.recorder is not None:
-            self.run.previews = {}  # the run observer keeps the preview points to record
         self.loop.reset()
         if self.recorder is not None:  # after the reset: a refused reset writes nothing
             self.recorder.start(self.episode_scenario, self.loop, self.run)
