@@ -48,7 +48,7 @@ def test_step_by_step_overrides_one_command_and_records_it(tmp_path: Path) -> No
     t, cmd = ours["steering/command/front_rad"]
     t_ref, cmd_ref = theirs["steering/command/front_rad"]
     k = int(np.argmin(np.abs(t - 1.0)))
-    np.testing.assert_allclose(t[: len(t_ref)], t_ref, atol=1e-9)
+    np.testing.assert_allclose(t, t_ref[: len(t)], atol=1e-9)
     assert abs(t[k] - 1.0) < 1e-9 and len(t) == 201
     np.testing.assert_allclose(cmd[:k], cmd_ref[:k], atol=1e-12)
     assert abs(cmd[k] - sent) < 5e-5 and abs(cmd_ref[k] - lqr) < 5e-5
