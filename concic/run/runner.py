@@ -282,8 +282,7 @@ class _RunObserver:
             r = self.radius_m
             buf.c_cmd[k, 2] = 0.5 * r * (cmd.left_wheel_radps + cmd.right_wheel_radps)
         buf.rows, buf.ctrl = r1, k + 1
-        if not result.done:
-            self._seen(k + 1, loop)
+        self._seen(k + 1, loop)  # the final one too: what the last observation showed
         if self.on_control_step is None and self.previews is None and not self.bar.enabled:
             return
         t_end = buf.time[r1 - 1]
