@@ -43,9 +43,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import numba
 import numpy as np
 
+from concic.core.jit import kernel
 from concic.core.units import GRAVITY_MPS2
 from concic.dynamics import tyres as tl
 from concic.vehicles import Vehicle
@@ -298,8 +298,7 @@ def _four_wheel_nonlinear_tyres(p: FourWheelParams, beta, cd, sd, fx_slip, roll_
     return a_u, load, fx, fy
 
 
-# not cached on disk: it calls concic.dynamics.tyres, which numba's cache would not track
-@numba.njit(cache=False)
+@kernel
 def _four_wheel_tyre_solve(
     code, beta, stiffness, n0, n1, n_roll, fx_slip, roll_sign, cd, sd, law, fx, fy, load
 ):

@@ -7,26 +7,27 @@ node table ``(5, n)`` = s, x, y, unwrapped heading, curvature and repeat the
 interpolation (cubic Hermite in position and heading, linear curvature,
 straight extensions beyond an open path's ends) and the warm-started
 projection operation for operation, so they give the same numbers as the
-Python definitions they replace. Cached on disk (``cache=True``): compiled once
-per machine, loaded in milliseconds afterwards.
+Python definitions they replace. Cached on disk (``concic.core.jit.kernel``):
+compiled once per machine, loaded in milliseconds afterwards.
 """
 
 from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
+from concic.core.jit import kernel
 
-@numba.njit(cache=True)
+
+@kernel
 def _normalise(closed, length, s):
     if closed:
         return s % length  # Python's (and numpy's) sign convention: that of the divisor
     return s
 
 
-@numba.njit(cache=True)
+@kernel
 def state_at(table, closed, s):
     """(x, y, unwrapped heading, curvature) at arc length s."""
     n = table.shape[1]
@@ -61,7 +62,7 @@ def state_at(table, closed, s):
     return x, y, th, (1.0 - u) * k0 + u * k1
 
 
-@numba.njit(cache=True)
+@kernel
 def states_at(table, closed, s, out):
     """``state_at`` for each s into out (len(s), 4)."""
     for j in range(s.shape[0]):
@@ -72,7 +73,7 @@ def states_at(table, closed, s, out):
         out[j, 3] = k
 
 
-@numba.njit(cache=True)
+@kernel
 def weighted_curvature(table, closed, s0, step, nodes, weights):
     """sum_j w_j kappa(s0 - step x_j), summed in order (a Gauss-Laguerre trim)."""
     total = 0.0
@@ -81,7 +82,7 @@ def weighted_curvature(table, closed, s0, step, nodes, weights):
     return total
 
 
-@numba.njit(cache=True)
+@kernel
 def _nearest_in(table, lo, hi, x_m, y_m, best, best_d2):
     for j in range(lo, hi):
         dx = table[1, j] - x_m
@@ -93,7 +94,7 @@ def _nearest_in(table, lo, hi, x_m, y_m, best, best_d2):
     return best, best_d2
 
 
-@numba.njit(cache=True)
+@kernel
 def _nearest_node(table, closed, max_spacing, x_m, y_m, has_hint, hint, window_m):
     """Index of the node nearest (x, y) within the window around the hint (-1: none).
 
@@ -122,7 +123,7 @@ def _nearest_node(table, closed, max_spacing, x_m, y_m, has_hint, hint, window_m
     return _nearest_in(table, max(tail_start, head_end), n, x_m, y_m, best, d2)[0]
 
 
-@numba.njit(cache=True)
+@kernel
 def project(table, closed, max_spacing, x_m, y_m, has_hint, hint_s, window_m):
     """Arc length of the path point nearest (x, y); ``Path.project``'s search and Newton."""
     n = table.shape[1]
@@ -153,7 +154,7 @@ def project(table, closed, max_spacing, x_m, y_m, has_hint, hint_s, window_m):
     return _normalise(closed, length, s)
 
 
-@numba.njit(cache=True)
+@kernel
 def _remainder(x, y):
     """IEEE remainder (Python's math.remainder): x - n y with n the nearest integer, ties even."""
     n = np.round(x / y)
@@ -163,7 +164,7 @@ def _remainder(x, y):
     return r
 
 
-@numba.njit(cache=True)
+@kernel
 def errors_at(table, closed, max_spacing, x_m, y_m, has_hint, hint_s, window_m):
     """(s, offset, unwrapped path heading, curvature) of the point (x, y): ``Path.errors``."""
     s = project(table, closed, max_spacing, x_m, y_m, has_hint, hint_s, window_m)

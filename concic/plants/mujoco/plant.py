@@ -47,10 +47,10 @@ from pathlib import Path
 from typing import Any
 
 import mujoco
-import numba
 import numpy as np
 
 from concic.core.errors import InputError, SimulationError
+from concic.core.jit import call_void_pp, kernel
 from concic.core.types import (
     BODY_SIGNALS,
     Command,
@@ -100,15 +100,19 @@ def _libmujoco() -> ctypes.CDLL | None:
     return None
 
 
+def _function_address(lib: ctypes.CDLL | None, name: str) -> int:
+    """The address of ``void name(const mjModel *, mjData *)`` in ``lib`` (0 without it)."""
+    if lib is None:
+        return 0
+    return ctypes.cast(getattr(lib, name), ctypes.c_void_p).value or 0
+
+
 _LIB = _libmujoco()
-COMPILED_LOOP_AVAILABLE = _LIB is not None
-if _LIB is not None:
-    _mj_step1 = _LIB.mj_step1
-    _mj_step1.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
-    _mj_step1.restype = None
-    _mj_step2 = _LIB.mj_step2
-    _mj_step2.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
-    _mj_step2.restype = None
+# passed to the compiled loop as arguments, never read as globals: numba would freeze a
+# global's value into the cached machine code, and the library loads elsewhere in each process
+MJ_STEP1_ADDRESS = _function_address(_LIB, "mj_step1")
+MJ_STEP2_ADDRESS = _function_address(_LIB, "mj_step2")
+COMPILED_LOOP_AVAILABLE = MJ_STEP1_ADDRESS != 0 and MJ_STEP2_ADDRESS != 0
 
 # MuJoCo's own warning handler prints to stdout and appends to MUJOCO_LOG.TXT in the working
 # folder (it would corrupt `concic run --json` and litter a user's folder); the plant reports
@@ -163,7 +167,7 @@ TIP_COS = 0.5  # base z axis more than 60 degrees from vertical: the vehicle tip
 N_BODY_SIGNALS = len(BODY_SIGNALS)  # _body_signals writes them in this order
 
 
-@numba.njit(cache=True)
+@kernel
 def _body_signals(btab, qpos, qvel, sensordata, row):
     """The BODY_SIGNALS of the state after ``mj_step2`` (from qpos/qvel, not the stale xpos)."""
     a = btab[B_QPOS_FREE]
@@ -190,7 +194,7 @@ def _body_signals(btab, qpos, qvel, sensordata, row):
     row[10] = sensordata[btab[B_ACCEL] + 1]
 
 
-@numba.njit(cache=True)
+@kernel
 def _controls(itab, ftab, btab, ctl, z, qpos, qvel, ctrl, dt):
     """Speed loop (PI on V_u) or wheel-speed loops writing the drive actuators' ctrl."""
     mode = int(ctl[C_MODE])
@@ -244,7 +248,7 @@ def _controls(itab, ftab, btab, ctl, z, qpos, qvel, ctrl, dt):
             k += 1
 
 
-@numba.njit(cache=True)
+@kernel
 def _disturbance(btab, ctl, qpos, xpos, xipos, xfrc):
     """Body-frame lateral force at the CG (the base origin) and yaw moment, on the base."""
     b = btab[B_BASE]
@@ -267,7 +271,7 @@ def _disturbance(btab, ctl, qpos, xpos, xipos, xfrc):
     xfrc[b, 5] = rx * fy_w - ry * fx_w + ctl[C_DIST_MZ]
 
 
-@numba.njit(cache=True)
+@kernel
 def _before_step2(
     itab,
     ftab,
@@ -296,7 +300,7 @@ def _before_step2(
     _disturbance(btab, ctl, qpos, xpos, xipos, xfrc)
 
 
-@numba.njit(cache=True)
+@kernel
 def _after_step2(
     k, itab, btab, ctl, qpos, qvel, sensordata, warn, warn0, wout, row, out, write_out
 ):
@@ -369,66 +373,67 @@ def _run_python(n_steps, model, data, tables, views, warn, wout, out, write_out)
     return n_steps, STATUS_OK
 
 
-if COMPILED_LOOP_AVAILABLE:
-    # not cached: numba cannot cache a function that calls ctypes functions (about 2 s to
-    # compile, once per process, on the first step)
-    @numba.njit(cache=False)
-    def _run(
-        n_steps,
-        model_ptr,
-        data_ptr,
-        itab,
-        ftab,
-        s,
-        btab,
-        ctl,
-        z,
-        qpos,
-        qvel,
-        ctrl,
-        sensordata,
-        xpos,
-        xipos,
-        xmat,
-        cvel,
-        subtree_com,
-        xfrc,
-        warn,
-        wout,
-        out,
-        write_out,
-    ):
-        """``n_steps`` physics steps; returns (steps done, status) and fills ``out`` rows."""
-        warn0 = warn.copy()
-        row = np.empty(N_BODY_SIGNALS)
-        for k in range(n_steps):
-            _mj_step1(model_ptr, data_ptr)
-            _before_step2(
-                itab,
-                ftab,
-                s,
-                btab,
-                ctl,
-                z,
-                qpos,
-                qvel,
-                ctrl,
-                sensordata,
-                xpos,
-                xipos,
-                xmat,
-                cvel,
-                subtree_com,
-                xfrc,
-                wout,
-            )
-            _mj_step2(model_ptr, data_ptr)
-            status = _after_step2(
-                k, itab, btab, ctl, qpos, qvel, sensordata, warn, warn0, wout, row, out, write_out
-            )
-            if status != STATUS_OK:
-                return k, status
-        return n_steps, STATUS_OK
+# Cached on disk like the kernels it calls: mj_step1 / mj_step2 are called through their
+# addresses (call_void_pp), passed in as integers, as are the model and data pointers.
+@kernel
+def _run(
+    n_steps,
+    step1_address,
+    step2_address,
+    model_ptr,
+    data_ptr,
+    itab,
+    ftab,
+    s,
+    btab,
+    ctl,
+    z,
+    qpos,
+    qvel,
+    ctrl,
+    sensordata,
+    xpos,
+    xipos,
+    xmat,
+    cvel,
+    subtree_com,
+    xfrc,
+    warn,
+    wout,
+    out,
+    write_out,
+):
+    """``n_steps`` physics steps; returns (steps done, status) and fills ``out`` rows."""
+    warn0 = warn.copy()
+    row = np.empty(N_BODY_SIGNALS)
+    for k in range(n_steps):
+        call_void_pp(step1_address, model_ptr, data_ptr)
+        _before_step2(
+            itab,
+            ftab,
+            s,
+            btab,
+            ctl,
+            z,
+            qpos,
+            qvel,
+            ctrl,
+            sensordata,
+            xpos,
+            xipos,
+            xmat,
+            cvel,
+            subtree_com,
+            xfrc,
+            wout,
+        )
+        call_void_pp(step2_address, model_ptr, data_ptr)
+        status = _after_step2(
+            k, itab, btab, ctl, qpos, qvel, sensordata, warn, warn0, wout, row, out, write_out
+        )
+        if status != STATUS_OK:
+            return k, status
+    return n_steps, STATUS_OK
 
 
 def _yaw_quat(yaw: float) -> np.ndarray:
@@ -652,6 +657,8 @@ class MujocoPlant:
         if self.compiled_loop:
             done, status = _run(
                 int(n_steps),
+                MJ_STEP1_ADDRESS,
+                MJ_STEP2_ADDRESS,
                 self.model._address,
                 d._address,
                 self._itab,

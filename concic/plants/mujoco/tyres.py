@@ -35,9 +35,9 @@ load N. Per wheel and physics step the kernel computes, in the wheel frame
 * a wheel in the air (N = 0) carries nothing; below ``load_floor_n`` the
   tyre's forces fade linearly with N, so lift-off is continuous.
 
-Not cached on disk: numba's cache is keyed on this file alone, so a kernel cached here
-would keep calling a stale copy of the ``concic.dynamics.tyres`` functions after they
-change (measured: it did). Compiling costs about a second per process.
+Cached on disk through ``concic.core.jit.kernel``, whose stamp covers
+``concic.dynamics.tyres`` too: numba's plain ``cache=True`` is keyed on this file
+alone and kept calling a stale copy of the tyre laws after they changed.
 
 Casters are the same wheel with their own small cornering stiffness, no drive
 torque and a free swivel: their side force at the trailing contact turns them
@@ -49,9 +49,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
+from concic.core.jit import kernel
 from concic.dynamics import tyres as tl
 
 # Columns of the per-wheel integer table (built by concic.plants.mujoco.plant).
@@ -130,7 +130,7 @@ class TyreModel:
 ) = range(13)
 
 
-@numba.njit(cache=False, inline="always")
+@kernel(inline="always")
 def wheel_force(
     v_h, v_l, spin, load, torque, radius, c_lat, c_long, j_spin, m_lat, load_floor, s, n0=0.0
 ):
@@ -184,7 +184,7 @@ def wheel_force(
     return fx, fy, f_roll, beta
 
 
-@numba.njit(cache=False)
+@kernel
 def wheel_forces(v_h, v_l, spin, load, torque, ftab, s, out):
     """``wheel_force`` over arrays of wheels; out[:, :4] = F_x, F_y, F_R, beta."""
     for i in range(v_h.shape[0]):
@@ -209,7 +209,7 @@ def wheel_forces(v_h, v_l, spin, load, torque, ftab, s, out):
         out[i, 3] = beta
 
 
-@numba.njit(cache=False)
+@kernel
 def apply_tyre_forces(
     itab, ftab, s, xipos, xmat, cvel, subtree_com, qvel, ctrl, sensordata, xfrc, wout
 ):
