@@ -17,8 +17,9 @@
   recording buffers; set-up and summary excluded) on the same circle.
   Goal >= 30.
 * ``fixed_cost_s`` (absolute, not a ratio): wall time of a fresh interpreter
-  importing concic and running a 0.1 s kinematic scenario with nothing
-  written, caches warm. Goal <= 0.8 s.
+  importing concic and running the 0.1 s circle scenario with nothing written,
+  caches warm, once on the kinematic plant and once on MuJoCo (each the min of
+  three processes after a warm-up). Goal <= 0.8 s each.
 
 Each ratio is the median of paired rounds (both sides timed back to back).
 """
@@ -229,19 +230,29 @@ def per_step_vs_pythonrobotics() -> dict:
     }
 
 
-def fixed_cost_s() -> dict:
+def _fresh_run_s(plant: str) -> float:
+    """Min wall time of ROUNDS fresh interpreters running the 0.1 s circle on ``plant``
+    (imports, scenario load, model build, cached kernels, first steps), after one warm-up."""
     code = (
         "from concic.run.runner import run_scenario;"
         "from concic.core.resources import scenarios_dir;"
-        "run_scenario(scenarios_dir() / 'circle.toml', overrides=('plant=kinematic',"
+        f"run_scenario(scenarios_dir() / 'circle.toml', overrides=('plant={plant}',"
         "'simulation.duration_s=0.1'), record=False, figures=False)"
     )
     runs = []
-    for _ in range(ROUNDS + 1):  # the first warms the caches
+    for _ in range(ROUNDS + 1):  # the first warms the caches (numba's, the OS's)
         t0 = time.perf_counter()
         subprocess.run([sys.executable, "-c", code], check=True)
         runs.append(time.perf_counter() - t0)
-    return {"seconds": min(runs[1:]), "goal_s": 0.8}
+    return min(runs[1:])
+
+
+def fixed_cost_s() -> dict:
+    return {
+        "kinematic_s": _fresh_run_s("kinematic"),
+        "mujoco_s": _fresh_run_s("mujoco"),
+        "goal_s": 0.8,
+    }
 
 
 def main() -> dict:

@@ -14,7 +14,7 @@ import signal
 import sys
 import threading
 
-from concic import __version__
+import concic
 from concic.core.errors import InputError, ParameterError, SimulationError, Terminated
 
 COMMAND_MODULES = (
@@ -39,12 +39,25 @@ COMMAND_MODULES = (
 )
 
 
+class _VersionAction(argparse.Action):
+    """``--version``, looked up only when asked for (importlib.metadata costs ~30 ms)."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, **kwargs) -> None:
+        super().__init__(
+            option_strings, dest, default=argparse.SUPPRESS, nargs=0, help="show the version"
+        )
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        print(f"concic {concic.__version__}")
+        parser.exit()
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="concic",
         description="Path-tracking testbed for automated vehicles (MuJoCo + analytical models).",
     )
-    parser.add_argument("--version", action="version", version=f"concic {__version__}")
+    parser.add_argument("--version", action=_VersionAction)
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for module_name in COMMAND_MODULES:
         importlib.import_module(module_name).register(subparsers)
