@@ -43,6 +43,10 @@ from numba.extending import intrinsic
 _FROM_IMPORT = re.compile(rb"^[ \t]*from[ \t]+([.\w]+)[ \t]+import[ \t]+(\([^)]*\)|[^\n#;]*)", re.M)
 _IMPORT = re.compile(rb"^[ \t]*import[ \t]+([^\n#;]+)", re.M)
 
+# False under NUMBA_DISABLE_JIT: kernels are then plain Python, and an intrinsic such as
+# call_void_pp cannot run at all (the MuJoCo plant steps in Python instead)
+JIT_ENABLED = not numba.config.DISABLE_JIT
+
 _file_memo: dict[tuple[str, int, int], tuple[bytes, tuple[str, ...]]] = {}
 
 

@@ -2,8 +2,10 @@
 
 One ``step(command, n_steps)`` runs a compiled loop (numba calling
 ``mj_step1`` / ``mj_step2`` of the very ``libmujoco`` the Python bindings
-use): per physics step, ``mj_step1`` (positions, velocities), the speed loop
-and the tyre kernel (``concic.plants.mujoco.tyres``) writing ``xfrc_applied``, then
+use, through their addresses passed in as integers, so that the loop is
+cached on disk like the other kernels, ``concic.core.jit``): per physics
+step, ``mj_step1`` (positions, velocities), the speed loop and the tyre
+kernel (``concic.plants.mujoco.tyres``) writing ``xfrc_applied``, then
 ``mj_step2`` (actuation, constraints, integration), then the checks and the
 signal row. No process-global ``mjcb_*`` callback is installed, so other
 MuJoCo users in the process (viewer, batch, rollout) are unaffected. The
@@ -50,7 +52,7 @@ import mujoco
 import numpy as np
 
 from concic.core.errors import InputError, SimulationError
-from concic.core.jit import call_void_pp, kernel
+from concic.core.jit import JIT_ENABLED, call_void_pp, kernel
 from concic.core.types import (
     BODY_SIGNALS,
     Command,
@@ -112,7 +114,7 @@ _LIB = _libmujoco()
 # global's value into the cached machine code, and the library loads elsewhere in each process
 MJ_STEP1_ADDRESS = _function_address(_LIB, "mj_step1")
 MJ_STEP2_ADDRESS = _function_address(_LIB, "mj_step2")
-COMPILED_LOOP_AVAILABLE = MJ_STEP1_ADDRESS != 0 and MJ_STEP2_ADDRESS != 0
+COMPILED_LOOP_AVAILABLE = JIT_ENABLED and MJ_STEP1_ADDRESS != 0 and MJ_STEP2_ADDRESS != 0
 
 # MuJoCo's own warning handler prints to stdout and appends to MUJOCO_LOG.TXT in the working
 # folder (it would corrupt `concic run --json` and litter a user's folder); the plant reports
