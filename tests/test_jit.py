@@ -95,7 +95,7 @@ def test_the_mujoco_loop_and_path_kernels_load_from_the_cache_in_a_fresh_process
         from numba.core.dispatcher import Dispatcher
         from concic.core.types import Pose2D, SteerCommand
         from concic.paths.shapes import circle
-        from concic.plants.mujoco.plant import COMPILED_LOOP_AVAILABLE, MujocoPlant, _run
+        from concic.plants.mujoco.plant import COMPILED_LOOP_AVAILABLE, MujocoPlant
         from concic.vehicles import PRESETS
 
         plant = MujocoPlant(PRESETS["concic3"], 0.001)
@@ -106,9 +106,10 @@ def test_the_mujoco_loop_and_path_kernels_load_from_the_cache_in_a_fresh_process
         path = circle(5.0)
         path.errors(Pose2D(5.1, 0.2, 1.6))
         used = [d for d in gc.get_objects() if isinstance(d, Dispatcher) and d.signatures]
+        (run,) = [d for d in used if d.py_func.__qualname__ == "_run"]
         print(json.dumps({
             "compiled_loop": COMPILED_LOOP_AVAILABLE,
-            "run_hits": sum(_run.stats.cache_hits.values()),
+            "run_hits": sum(run.stats.cache_hits.values()),
             "used": sorted(d.py_func.__module__ + "." + d.__name__ for d in used),
             "misses": sorted(d.__name__ for d in used if d.stats.cache_misses),
         }))
