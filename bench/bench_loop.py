@@ -19,7 +19,8 @@
 * ``fixed_cost_s`` (absolute, not a ratio): wall time of a fresh interpreter
   importing concic and running the 0.1 s circle scenario with nothing written,
   caches warm, once on the kinematic plant and once on MuJoCo (each the min of
-  three processes after a warm-up). Goal <= 0.8 s each.
+  three processes after a warm-up), also with OPENBLAS_NUM_THREADS=1 as
+  ``concic run`` sets it. Goal <= 0.8 s each.
 
 Each ratio is the median of paired rounds (both sides timed back to back).
 """
@@ -27,6 +28,7 @@ Each ratio is the median of paired rounds (both sides timed back to back).
 from __future__ import annotations
 
 import math
+import os
 import statistics
 import subprocess
 import sys
@@ -230,7 +232,7 @@ def per_step_vs_pythonrobotics() -> dict:
     }
 
 
-def _fresh_run_s(plant: str) -> float:
+def _fresh_run_s(plant: str, env: dict | None = None) -> float:
     """Min wall time of ROUNDS fresh interpreters running the 0.1 s circle on ``plant``
     (imports, scenario load, model build, cached kernels, first steps), after one warm-up."""
     code = (
@@ -242,15 +244,21 @@ def _fresh_run_s(plant: str) -> float:
     runs = []
     for _ in range(ROUNDS + 1):  # the first warms the caches (numba's, the OS's)
         t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-c", code], check=True)
+        subprocess.run([sys.executable, "-c", code], check=True, env=env)
         runs.append(time.perf_counter() - t0)
     return min(runs[1:])
 
 
 def fixed_cost_s() -> dict:
+    # `concic run` sets OPENBLAS_NUM_THREADS=1 (concic.cli.main); a Python caller of
+    # run_scenario keeps OpenBLAS's threads, which make the LQR designs' small LAPACK calls
+    # several times slower on a busy machine: both are reported
+    one_thread = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
     return {
         "kinematic_s": _fresh_run_s("kinematic"),
         "mujoco_s": _fresh_run_s("mujoco"),
+        "kinematic_one_blas_thread_s": _fresh_run_s("kinematic", one_thread),
+        "mujoco_one_blas_thread_s": _fresh_run_s("mujoco", one_thread),
         "goal_s": 0.8,
     }
 
