@@ -25,8 +25,10 @@
   recording buffers; set-up and summary excluded) on the same circle.
   Goal >= 30.
 * ``fixed_cost_s`` (absolute, not a ratio): wall time of a fresh interpreter
-  importing concic and running a 0.1 s kinematic scenario with nothing
-  written, caches warm. Goal <= 0.8 s.
+  importing concic and running the 0.1 s circle scenario with nothing written,
+  caches warm, once on the kinematic plant and once on MuJoCo (each the min of
+  three processes after a warm-up), also with OPENBLAS_NUM_THREADS=1 as
+  ``concic run`` sets it. Goal <= 0.8 s each.
 
 Each ratio is the median of paired rounds (both sides timed back to back).
 """
@@ -34,6 +36,7 @@ Each ratio is the median of paired rounds (both sides timed back to back).
 from __future__ import annotations
 
 import math
+import os
 import statistics
 import subprocess
 import sys
@@ -332,19 +335,35 @@ def per_step_vs_pythonrobotics() -> dict:
     }
 
 
-def fixed_cost_s() -> dict:
+def _fresh_run_s(plant: str, env: dict | None = None) -> float:
+    """Min wall time of ROUNDS fresh interpreters running the 0.1 s circle on ``plant``
+    (imports, scenario load, model build, cached kernels, first steps), after one warm-up."""
     code = (
         "from concic.run.runner import run_scenario;"
         "from concic.core.resources import scenarios_dir;"
-        "run_scenario(scenarios_dir() / 'circle.toml', overrides=('plant=kinematic',"
+        f"run_scenario(scenarios_dir() / 'circle.toml', overrides=('plant={plant}',"
         "'simulation.duration_s=0.1'), record=False, figures=False)"
     )
     runs = []
-    for _ in range(ROUNDS + 1):  # the first warms the caches
+    for _ in range(ROUNDS + 1):  # the first warms the caches (numba's, the OS's)
         t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-c", code], check=True)
+        subprocess.run([sys.executable, "-c", code], check=True, env=env)
         runs.append(time.perf_counter() - t0)
-    return {"seconds": min(runs[1:]), "goal_s": 0.8}
+    return min(runs[1:])
+
+
+def fixed_cost_s() -> dict:
+    # `concic run` sets OPENBLAS_NUM_THREADS=1 (concic.cli.main); a Python caller of
+    # run_scenario keeps OpenBLAS's threads, which make the LQR designs' small LAPACK calls
+    # several times slower on a busy machine: both are reported
+    one_thread = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
+    return {
+        "kinematic_s": _fresh_run_s("kinematic"),
+        "mujoco_s": _fresh_run_s("mujoco"),
+        "kinematic_one_blas_thread_s": _fresh_run_s("kinematic", one_thread),
+        "mujoco_one_blas_thread_s": _fresh_run_s("mujoco", one_thread),
+        "goal_s": 0.8,
+    }
 
 
 def main() -> dict:
