@@ -173,7 +173,7 @@ def errors_at(table, closed, max_spacing, x_m, y_m, has_hint, hint_s, window_m):
     return s, offset, th, kappa
 
 
-@numba.njit(cache=True)
+@kernel
 def _wrap(angle):
     """``concic.paths.base.wrap_angle`` (into (-pi, pi]), bit for bit: math.remainder is exact,
     and so is this, since fmod is exact and r -/+ 2 pi is exact for |r| in [pi, 2 pi]."""
@@ -184,7 +184,7 @@ def _wrap(angle):
     return math.pi if r == -math.pi else r
 
 
-@numba.njit(cache=True)
+@kernel
 def tracking_errors(table, closed, max_spacing, x_m, y_m, yaw_rad, has_hint, hint_s, window_m):
     """(s, offset, wrapped heading error, curvature, wrapped path heading) of a pose: the
     whole of ``Path.errors`` in one call (the closed loop asks once per control step)."""
@@ -194,7 +194,7 @@ def tracking_errors(table, closed, max_spacing, x_m, y_m, yaw_rad, has_hint, hin
     return s, offset, _wrap(yaw_rad - th), kappa, _wrap(th)
 
 
-@numba.njit(cache=True)
+@kernel
 def project_rows(table, closed, x, y, yaw, s_hint, out):
     """(s, e_d, e_theta, kappa) of many poses into out (4, n): up to five Newton steps from
     each row's hint (the last control instant's arc length), so every row stays on its

@@ -499,7 +499,32 @@ class MujocoPlant:
         self._row = np.empty(N_BODY_SIGNALS)
         self._spin_dofs = self._itab[:, ty.I_SPIN_DOF].copy()
         self._steps = 0
+        self._run_args = self._loop_arguments()
         self.reset(Pose2D(), 0.0)
+
+    def _loop_arguments(self) -> tuple:
+        """What every step hands the compiled step loop (and, in ``_python_args``, the Python
+        one), gathered once: the tables and the live views of mjData (the bindings build a
+        new view object on every attribute read)."""
+        d = self.data
+        views = (
+            d.qpos,
+            d.qvel,
+            d.ctrl,
+            d.sensordata,
+            d.xpos,
+            d.xipos,
+            d.xmat,
+            d.cvel,
+            d.subtree_com,
+            d.xfrc_applied,
+        )
+        tables = (self._itab, self._ftab, self._scalars, self._btab, self._ctl, self._z)
+        self._python_args = (tables, views)
+        if not COMPILED_LOOP_AVAILABLE:
+            return ()
+        addresses = (MJ_STEP1_ADDRESS, MJ_STEP2_ADDRESS, self.model._address, d._address)
+        return (*addresses, *tables, *views, self._warn, self._wout)
 
     # --- set-up ----------------------------------------------------------------
     def _build_tables(self, tyre_forces: bool, speed_bw: float, wheel_bw: float) -> None:
@@ -655,53 +680,22 @@ class MujocoPlant:
                 "out",
                 f"must have shape ({n_steps}, {len(self._signal_names)}), got {out.shape}",
             )
-        d = self.data
         t0 = self.time_s
         target = out if write else self._empty_out
         if self.compiled_loop:
-            done, status = _run(
+            done, status = _run(int(n_steps), *self._run_args, target, write)
+        else:
+            tables, views = self._python_args
+            done, status = _run_python(
                 int(n_steps),
-                MJ_STEP1_ADDRESS,
-                MJ_STEP2_ADDRESS,
-                self.model._address,
-                d._address,
-                self._itab,
-                self._ftab,
-                self._scalars,
-                self._btab,
-                self._ctl,
-                self._z,
-                d.qpos,
-                d.qvel,
-                d.ctrl,
-                d.sensordata,
-                d.xpos,
-                d.xipos,
-                d.xmat,
-                d.cvel,
-                d.subtree_com,
-                d.xfrc_applied,
+                self.model,
+                self.data,
+                tables,
+                views,
                 self._warn,
                 self._wout,
                 target,
                 write,
-            )
-        else:
-            tables = (self._itab, self._ftab, self._scalars, self._btab, self._ctl, self._z)
-            views = (
-                d.qpos,
-                d.qvel,
-                d.ctrl,
-                d.sensordata,
-                d.xpos,
-                d.xipos,
-                d.xmat,
-                d.cvel,
-                d.subtree_com,
-                d.xfrc_applied,
-            )
-            done, status = _run_python(
-                int(n_steps), self.model, d, tables, views, self._warn, self._wout, target, write
             )
         self._steps += done + (1 if status != STATUS_OK else 0)
         if status != STATUS_OK:
