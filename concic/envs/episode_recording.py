@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from concic.core.errors import InputError, ParameterError
-from concic.run.scenario import Scenario, build_path
+from concic.run.scenario import Scenario
 
 EPISODE_PREFIX = "episode-"
 
@@ -75,7 +75,7 @@ class EpisodeRecorder:
         preview points from now on). Returns the episode's folder."""
         from concic.io.provenance import git_revision
         from concic.io.recording import RunRecorder
-        from concic.run.runner import vehicle_geometry
+        from concic.run.runner import record_static, vehicle_geometry
 
         if self._current is not None:
             self.finish("interrupted", self._cut_short("reset"))
@@ -91,7 +91,7 @@ class EpisodeRecorder:
             geometry=self._geometry,
             record_3d_hz=scenario.simulation.record_3d_hz,
         )
-        self._record_static(recorder, scenario, resolved)
+        record_static(recorder, scenario, resolved, self._revision)
         self._current = _Episode(index, scenario, resolved, run_dir, loop, run, recorder)
         if run.previews is None:  # the run observer keeps the preview points from now on
             obs = loop.observation
@@ -169,22 +169,6 @@ class EpisodeRecorder:
                 "record_to", f"cannot create an episode folder in {self.folder}: {err.strerror}"
             ) from None
 
-    def _record_static(self, recorder: Any, sc: Scenario, resolved: str) -> None:
-        """What ``concic run`` logs before a run: the path, steer limits, scenario, provenance."""
-        path = build_path(sc.path, sc.source)
-        recorder.log_path(np.column_stack([path.x_m, path.y_m]))
-        recorder.log_steer_limits(sc.vehicle.max_steer_rad, sc.simulation.duration_s)
-        recorder.log_text("meta/scenario", f"```toml\n{resolved}```", markdown=True)
-        recorder.log_text(
-            "meta/vehicle", json.dumps(sc.vehicle.to_dict(derived=True), indent=2, default=str)
-        )
-        provenance = {
-            "concic_version": _version(),
-            "git_revision": self._revision,
-            "scenario_file": sc.source,
-        }
-        recorder.log_text("meta/provenance", json.dumps(provenance, indent=2))
-
     def _flush(self, ep: _Episode | None = None, final: bool = False) -> None:
         """Send the run arrays filled since the last flush (the runner's blocks)."""
         ep = ep or self._current
@@ -200,14 +184,9 @@ class EpisodeRecorder:
             bad = np.flatnonzero(~np.all(np.isfinite(rows), axis=1))
             if len(bad):
                 buf.rows = max(1, ep.sent_rows + int(bad[0]))
-        buf.fill_errors(path, buf.rows)
-        sl, cs = slice(ep.sent_rows, buf.rows), slice(ep.sent_ctrl, buf.ctrl)
-        recorder.send_series(buf.columns(sl, cs))
-        errors = (buf.errors[sl, 1], buf.errors[sl, 2])
-        recorder.send_frames(buf.time[sl], buf.signals[sl], ep.loop.signal_names, errors=errors)
-        previews = run.previews or {}
-        recorder.send_marks(buf.c_time[cs], [previews.pop(k, ()) for k in range(cs.start, cs.stop)])
-        ep.sent_rows, ep.sent_ctrl = buf.rows, buf.ctrl
+        ep.sent_rows, ep.sent_ctrl = buf.send(
+            recorder, path, ep.loop.signal_names, run.previews, ep.sent_rows, ep.sent_ctrl
+        )
         if ep.sent_rewards < len(ep.reward):
             t = np.asarray(ep.reward_t[ep.sent_rewards :])
             recorder.send_series({"episode/reward": (t, np.asarray(ep.reward[ep.sent_rewards :]))})

@@ -194,6 +194,29 @@ class _RunBuffers:
             self.errors[sl, j] = out[j]
         self.filled = upto
 
+    def send(
+        self,
+        recorder: Any,
+        path: Any,
+        names: tuple[str, ...],
+        previews: dict[int, list[tuple[float, float]]] | None,
+        rows_from: int,
+        ctrl_from: int,
+    ) -> tuple[int, int]:
+        """Send the rows and control instants filled since (rows_from, ctrl_from) to a
+        ``RunRecorder`` (series, 3D frames, preview marks); returns where the next block
+        starts. The preview points sent are taken out of ``previews``."""
+        self.fill_errors(path, self.rows)
+        sl, cs = slice(rows_from, self.rows), slice(ctrl_from, self.ctrl)
+        recorder.send_series(self.columns(sl, cs))
+        errors = (self.errors[sl, 1], self.errors[sl, 2])
+        recorder.send_frames(self.time[sl], self.signals[sl], names, errors=errors)
+        previews = {} if previews is None else previews
+        recorder.send_marks(
+            self.c_time[cs], [previews.pop(k, ()) for k in range(cs.start, cs.stop)]
+        )
+        return self.rows, self.ctrl
+
     def held_commands(self, upto: int) -> np.ndarray:
         """(upto, 3) commands at the physics rate: row r holds the command of the control
         step it ends (row 0, the initial state, that of the first)."""
@@ -330,14 +353,7 @@ def simulate(
     def flush() -> None:
         if recorder is None:
             return
-        buf.fill_errors(path, buf.rows)
-        sl, cs = slice(sent[0], buf.rows), slice(sent[1], buf.ctrl)
-        recorder.send_series(buf.columns(sl, cs))
-        errors = (buf.errors[sl, 1], buf.errors[sl, 2])
-        recorder.send_frames(buf.time[sl], buf.signals[sl], names, errors=errors)
-        previews = run.previews
-        recorder.send_marks(buf.c_time[cs], [previews.pop(k, ()) for k in range(cs.start, cs.stop)])
-        sent[0], sent[1] = buf.rows, buf.ctrl
+        sent[:] = buf.send(recorder, path, names, run.previews, sent[0], sent[1])
 
     run.flush = flush
     run.previews = {} if recorder is not None else None
@@ -592,7 +608,7 @@ def run_scenario(
                 record_3d_hz=scenario.simulation.record_3d_hz,
                 live_url=live_url,  # also stream to a running viewer
             )
-            _record_static(recorder, scenario, resolved, revision)
+            record_static(recorder, scenario, resolved, revision)
         try:
             result = simulate(
                 scenario,
@@ -728,7 +744,8 @@ def vehicle_geometry(scenario: Scenario, plant: Any) -> Any:
     return VehicleGeometry.from_vehicle(scenario.vehicle)
 
 
-def _record_static(recorder: Any, scenario: Scenario, resolved: str, revision: str | None) -> None:
+def record_static(recorder: Any, scenario: Scenario, resolved: str, revision: str | None) -> None:
+    """What a recording holds before the run: the path, steer limits, scenario, provenance."""
     import json
 
     import concic
