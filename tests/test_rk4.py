@@ -85,3 +85,16 @@ def test_a_vehicle_too_stiff_for_substeps_goes_to_lsoda_and_stays_quick():
     rows = drive(plant, 0.2)
     assert time.perf_counter() - t0 < 20.0  # RK45 on this model takes hours
     assert np.all(np.isfinite(rows)) and rows[-1, 0] > 0.15
+
+
+@pytest.mark.parametrize("kind", ["nonlinear3", "nonlinear2"])
+def test_a_saturating_tyre_law_is_not_integrated_with_the_linear_compiled_tyres(kind):
+    """The kernel has the linear tyre only: a Fiala car turning hard must still keep its lateral
+    acceleration under mu g (the linear tyre would give about 10 m/s^2 here, above 7.85)."""
+    v = PRESETS["car_us"].replace(tyre_model="fiala")
+    plant = make_plant(kind, v, DT)
+    plant.reset(Pose2D(), 20.0)
+    for _ in range(100):
+        s = plant.step(SteerCommand(0.1, speed_mps=20.0), 10)
+    mu_g = v.tyre_friction_coefficient * 9.81
+    assert 0.8 * mu_g < s.lateral_accel_mps2 <= mu_g * (1.0 + 1e-6)

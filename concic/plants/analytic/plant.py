@@ -46,7 +46,6 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from concic.core.errors import InputError, SimulationError
 from concic.core.types import (
@@ -62,10 +61,20 @@ from concic.core.units import GRAVITY_MPS2
 from concic.dynamics import kinematic as kin
 from concic.dynamics import linear as lin
 from concic.dynamics import nonlinear as nl
-from concic.plants.analytic import rk4
+from concic.plants.analytic import kinematic_rk4, linear_zoh, rk4
 from concic.vehicles import Axle, Layout, Vehicle
 
 AXLE_WHEELS = ("front", "rear")
+
+
+def _solve_ivp() -> Callable:
+    """scipy's solve_ivp, imported on first use: ~180 ms of imports a compiled run never pays.
+
+    A plant that integrates with it imports it when built (``_load_solver``), so that its
+    first step costs what every step costs."""
+    from scipy.integrate import solve_ivp
+
+    return solve_ivp
 
 
 class _NonFinite(Exception):
@@ -105,11 +114,22 @@ class AnalyticPlant:
     """Shared machinery: commands, speed loop, integration, divergence checks, signals.
 
     Subclasses give the model (``_rhs_model``), the initial state, and the
-    signals of a state (``_signals``).
+    signals of a state (``_signals``) for ``solve_ivp``; a subclass with a
+    compiled scheme (``_scheme``: ``"rk4"`` or ``"zoh"``, the default
+    ``integrator``) also gives its kernel module (``_kernel``, whose
+    ``run_interval`` steps a whole control interval), its parameter vector
+    (``_compiled_params``) and its work array (``_work_array``).
+
+    Attributes of the compiled path: ``compiled`` (False: solve_ivp),
+    ``substeps`` (per physics step), ``stiff_fallback`` (True while the model is
+    too stiff for the fixed-step scheme and LSODA integrates it).
     """
 
     wheel_names_: tuple[str, ...] = AXLE_WHEELS
     _n_aux = 1  # controller states after the model's (speed-loop integral)
+    _scheme: str | None = None  # the compiled integrator, if the plant has one
+    _kernel: Any = None
+    _n_kernel_aux = rk4.N_AUX  # scratch the kernel needs after the signal row
 
     def __init__(
         self,
@@ -118,12 +138,21 @@ class AnalyticPlant:
         *,
         steer_lag: bool = True,
         speed_loop_bandwidth_radps: float = 4.0,
+        integrator: str | None = None,
         method: str = "RK45",
         rtol: float = 1e-6,
         atol: float = 1e-8,
     ) -> None:
         if not (isinstance(physics_dt_s, int | float) and 0 < physics_dt_s <= 1.0):
             raise InputError("plant", "physics_dt_s", f"must be in (0, 1] s, got {physics_dt_s!r}")
+        allowed = tuple(s for s in (self._scheme, "solve_ivp") if s is not None)
+        integrator = allowed[0] if integrator is None else integrator
+        if integrator not in allowed:
+            raise InputError(
+                "plant",
+                "integrator",
+                f"must be {' or '.join(repr(s) for s in allowed)}, got {integrator!r}",
+            )
         self.vehicle = vehicle
         self._dt = float(physics_dt_s)
         self.steer_lag_s = vehicle.steer_lag_s if steer_lag else 0.0
@@ -138,7 +167,22 @@ class AnalyticPlant:
         self._speed_limit = 100.0 * vehicle.max_speed_mps
         self._steps = 0
         self._z: np.ndarray | None = None
+        self.compiled = integrator != "solve_ivp"  # a subclass may still turn it off
+        self.substeps = 1
+        self.stiff_fallback = False
+        self._checked_speed = math.nan
+        self._command: Command | None = None  # the last command loaded (commands are frozen)
+        self._c = np.zeros(rk4.N_C)  # the command as the kernels read it
+        self._p = np.zeros(0)
+        self._work = np.zeros((0, 0))
+        self._sig = np.zeros(rk4.N_SIGNALS + self._n_kernel_aux)
+        self._no_out = np.zeros((1, rk4.N_SIGNALS))
         self._set_defaults(0.0)
+        self._load_solver()
+
+    def _load_solver(self) -> None:
+        if not self.compiled:
+            _solve_ivp()
 
     # --- Plant protocol ------------------------------------------------------
     @property
@@ -155,26 +199,126 @@ class AnalyticPlant:
 
     def set_disturbance(self, lateral_force_n: float = 0.0, yaw_moment_nm: float = 0.0) -> None:
         self._disturbance = (float(lateral_force_n), float(yaw_moment_nm))
+        self._c[rk4.C_FDIST], self._c[rk4.C_NDIST] = self._disturbance
 
     def reset(self, pose: Pose2D, speed_mps: float) -> VehicleState:
         self._steps = 0
         self._set_defaults(float(speed_mps))
         x0 = self._initial_state(pose, float(speed_mps))
         self._z = np.concatenate([x0, np.zeros(self._n_aux)])
-        return self._state(0.0, self._z)
+        if not self.compiled:
+            return self._state(0.0, self._z)
+        self._p = self._compiled_params()
+        self._work = self._work_array()
+        self._checked_speed = math.nan
+        self._check_stiffness()
+        # zero steps: the kernel only writes the signal row of the initial state
+        self._kernel.run_interval(
+            self._z, self._p, self._c, self._work, self._sig, self._no_out, 0, False
+        )
+        return self._state_from_row()
 
     def step(
         self, command: Command, n_steps: int = 1, out: np.ndarray | None = None
     ) -> VehicleState:
+        if not self.compiled:
+            return self._step_ivp(command, n_steps, out, self._solver)
+        z = self._z
+        if z is None:
+            raise RuntimeError("call reset() before step()")
+        if command is not self._command:
+            self._set_command(command)
+            self._command = command
+        # not (a <= b): a NaN (no check yet) also checks
+        if not abs(abs(z[nl.I_VU]) - self._checked_speed) <= 0.2 * self._checked_speed:
+            self._check_stiffness()
+        if self.stiff_fallback:
+            return self._step_ivp(command, n_steps, out, {**self._solver, "method": "LSODA"})
+        done, status = self._kernel.run_interval(
+            z,
+            self._p,
+            self._c,
+            self._work,
+            self._sig,
+            self._no_out if out is None else out,
+            int(n_steps),
+            out is not None,
+        )
+        self._steps += done
+        if status != rk4.STATUS_OK:
+            raise self._failure(status, done)
+        return self._state_from_row()
+
+    # --- compiled path -------------------------------------------------------
+    def stiffness_per_s(self) -> float:
+        """Spectral radius of the model's Jacobian at the current state and command (1/s)."""
+        jac = self._kernel.jacobian(self._z, self._p, self._c)
+        return float(np.max(np.abs(np.linalg.eigvals(jac))))
+
+    def _check_stiffness(self) -> None:
+        """Substeps for the current speed; LSODA where RK4 would need too many."""
+        self._checked_speed = abs(float(self._z[nl.I_VU]))
+        rho = self.stiffness_per_s()
+        n_sub = rk4.substeps_for(rho, self._dt) if math.isfinite(rho) else rk4.MAX_SUBSTEPS + 1
+        self.stiff_fallback = n_sub > rk4.MAX_SUBSTEPS
+        self.substeps = min(n_sub, rk4.MAX_SUBSTEPS)
+        self._p[rk4.P_NSUB] = self.substeps
+
+    def _compiled_params(self) -> np.ndarray:
+        """The kernel's parameter vector (``rk4``'s layout): what every model shares."""
+        v, loop = self.vehicle, self._loop
+        p = np.zeros(rk4.N_P)
+        p[rk4.P_M], p[rk4.P_A], p[rk4.P_B] = v.mass_kg, v.cg_to_front_m, v.cg_to_rear_m
+        p[rk4.P_FR], p[rk4.P_H], p[rk4.P_G] = v.rolling_resistance, v.cg_height_m, GRAVITY_MPS2
+        p[rk4.P_RADIUS], p[rk4.P_TAU] = v.wheel_radius_m, self.steer_lag_s
+        p[rk4.P_KP], p[rk4.P_KI] = loop.k_p, loop.k_i
+        p[rk4.P_FF], p[rk4.P_FLIM] = loop.feed_forward_n, loop.limit_n
+        p[rk4.P_NDRIVEN] = max(len(self._driven), 1)
+        p[rk4.P_NFRONT] = sum(1 for w in self._driven if w.x_m > 0)
+        p[rk4.P_NREAR] = sum(1 for w in self._driven if w.x_m <= 0)
+        p[rk4.P_DT], p[rk4.P_NSUB], p[rk4.P_VMAX] = self._dt, 1, self._speed_limit
+        return p
+
+    def _work_array(self) -> np.ndarray:
+        return np.zeros((rk4.N_WORK, len(self._z)))
+
+    def _failure(self, status: int, done: int) -> SimulationError:
+        reason = {
+            rk4.STATUS_NONFINITE: "non-finite state",
+            rk4.STATUS_SPEED: f"speed beyond {self._speed_limit:g} m/s",
+            rk4.STATUS_ROLL: "roll angle beyond 90 degrees: the body rolled over",
+        }[status]
+        return SimulationError((self._steps + 1) * self._dt, reason)
+
+    def _state_from_row(self) -> VehicleState:
+        """The state of the kernel's final signal row (two wheels: per axle or drive wheel)."""
+        r = self._sig.tolist()
+        return VehicleState(
+            self._steps * self._dt,
+            *r[:10],
+            self.wheel_names_,
+            (r[11], r[12]),
+            (r[13], r[14]),
+            (r[15], r[16]),
+            (r[17], r[18]),
+            r[10],
+        )
+
+    # --- solve_ivp path ------------------------------------------------------
+    def _step_ivp(
+        self, command: Command, n_steps: int, out: np.ndarray | None, solver: dict
+    ) -> VehicleState:
+        solve_ivp = _solve_ivp()
         if self._z is None:
             raise RuntimeError("call reset() before step()")
         self._set_command(command)
+        self._command = command
         t0 = self.time_s
         t_eval = t0 + self._dt * np.arange(1, n_steps + 1)
         with np.errstate(all="ignore"):
             try:
                 sol = solve_ivp(
-                    self._guarded_rhs, (t0, t_eval[-1]), self._z, t_eval=t_eval, **self._solver
+                    self._guarded_rhs, (t0, t_eval[-1]), self._z, t_eval=t_eval, **solver
                 )
             except _NonFinite as err:
                 raise SimulationError(err.time_s, f"non-finite derivative ({err.names})") from None
@@ -206,8 +350,13 @@ class AnalyticPlant:
         self._steer_cmd = (0.0, 0.0)
         self._speed_ref: float | None = speed_mps
         self._wheel_force = None
+        self._command = None
+        c = self._c
+        c[rk4.C_DF] = c[rk4.C_DR] = 0.0
+        c[rk4.C_MODE], c[rk4.C_VREF] = rk4.MODE_SPEED, speed_mps
 
     def _set_command(self, command: Command) -> None:
+        """Clip and hold the command, for solve_ivp (attributes) and the kernels (``_c``)."""
         if not isinstance(command, SteerCommand):
             raise InputError(
                 "command",
@@ -219,6 +368,9 @@ class AnalyticPlant:
         front = min(max(command.front_steer_rad, -lim), lim) if self._steers_front else 0.0
         rear = min(max(command.rear_steer_rad, -lim), lim) if self._steers_rear else 0.0
         self._steer_cmd = (front, rear)
+        c = self._c
+        c[rk4.C_DF] = front
+        c[rk4.C_DR] = rear
         if command.drive_torque_nm is not None:
             torques = tuple(command.drive_torque_nm)
             if len(torques) != len(self._driven):
@@ -232,9 +384,14 @@ class AnalyticPlant:
             self._wheel_force = tuple(
                 t / w.radius_m for t, w in zip(torques, self._driven, strict=True)
             )
+            c[rk4.C_MODE] = rk4.MODE_FORCE
+            c[rk4.C_FF_FRONT], c[rk4.C_FF_REAR] = self._axle_forces(self._wheel_force)
         elif command.speed_mps is not None:
-            self._speed_ref = float(command.speed_mps)
+            speed = float(command.speed_mps)
+            self._speed_ref = speed
             self._wheel_force = None
+            c[rk4.C_MODE] = rk4.MODE_SPEED
+            c[rk4.C_VREF] = speed
         # Neither given: keep the previous speed reference or torques.
 
     def _drive(self, z: np.ndarray) -> tuple[tuple[float, ...], float]:
@@ -338,9 +495,13 @@ class BicyclePlant(AnalyticPlant):
     over a whole control interval (``concic.plants.analytic.rk4``), substepped
     where the model is stiff at the current speed and handed to ``solve_ivp``
     with LSODA where it would need more than ``rk4.MAX_SUBSTEPS`` substeps.
-    ``integrator="solve_ivp"``, or a saturating tyre (``tyre.saturate_lateral``,
-    not compiled), integrates with ``solve_ivp`` (``method``, ``rtol``, ``atol``).
+    ``integrator="solve_ivp"``, a saturating tyre (``tyre.saturate_lateral``) or
+    a vehicle whose ``tyre_model`` is not ``linear`` (neither compiled)
+    integrates with ``solve_ivp`` (``method``, ``rtol``, ``atol``).
     """
+
+    _scheme = "rk4"
+    _kernel = rk4
 
     def __init__(
         self,
@@ -349,136 +510,32 @@ class BicyclePlant(AnalyticPlant):
         *,
         roll: bool = True,
         tyre: nl.TyreOptions | None = None,
-        integrator: str = "rk4",
         **options: Any,
     ) -> None:
         _require_steered(vehicle, "nonlinear3" if roll else "nonlinear2")
-        if integrator not in ("rk4", "solve_ivp"):
-            raise InputError(
-                "plant", "integrator", f"must be 'rk4' or 'solve_ivp', got {integrator!r}"
-            )
         self._roll = roll
         super().__init__(vehicle, physics_dt_s, **options)
         self.params = nl.BicycleParams(vehicle, self.steer_lag_s, tyre or nl.TyreOptions())
         self._f: Callable = nl.bicycle3 if roll else nl.bicycle2
         self._eval = nl._bicycle_eval
-        self.compiled = integrator == "rk4" and not self.params.tyre.saturate_lateral
-        self.substeps = 1  # RK4 substeps per physics step (rk4.substeps_for)
-        self.stiff_fallback = False  # True while the model is too stiff for RK4 (LSODA)
-        self._checked_speed = math.nan
-        if self.compiled:
-            self._p = self._rk4_params()
-            self._c = np.zeros(rk4.N_C)
-            self._signal_row = np.empty(rk4.N_SIGNALS)
-            self._no_out = np.empty((1, rk4.N_SIGNALS))
-            self._ivp_solver = dict(self._solver)
+        self.compiled = (
+            self.compiled
+            and not self.params.tyre.saturate_lateral
+            and vehicle.tyre_model == "linear"
+        )
+        self._load_solver()
 
-    def _rk4_params(self) -> np.ndarray:
+    def _compiled_params(self) -> np.ndarray:
         v, t = self.vehicle, self.params.tyre
-        p = np.zeros(rk4.N_P)
-        p[rk4.P_M], p[rk4.P_A], p[rk4.P_B] = v.mass_kg, v.cg_to_front_m, v.cg_to_rear_m
+        p = super()._compiled_params()
         p[rk4.P_CF] = v.cornering_stiffness_front_n_per_rad
         p[rk4.P_CR] = v.cornering_stiffness_rear_n_per_rad
-        p[rk4.P_FR], p[rk4.P_H] = v.rolling_resistance, v.cg_height_m
         p[rk4.P_MSH] = v.sprung_mass_kg * v.roll_arm_m
         p[rk4.P_IX], p[rk4.P_DPHI] = v.roll_inertia_kgm2, v.roll_damping_nms_per_rad
         p[rk4.P_KPHI], p[rk4.P_IZ] = v.roll_stiffness_nm_per_rad, v.yaw_inertia_kgm2
-        p[rk4.P_TAU] = self.steer_lag_s
         p[rk4.P_FLOOR], p[rk4.P_VROLL] = t.slip_speed_floor_mps, t.rolling_speed_scale_mps
-        p[rk4.P_RADIUS] = v.wheel_radius_m
         p[rk4.P_ROLL] = 1.0 if self._roll else 0.0
-        loop = self._loop
-        p[rk4.P_KP], p[rk4.P_KI] = loop.k_p, loop.k_i
-        p[rk4.P_FF], p[rk4.P_FLIM] = loop.feed_forward_n, loop.limit_n
-        p[rk4.P_NDRIVEN] = max(len(self._driven), 1)
-        p[rk4.P_NFRONT] = sum(1 for w in self._driven if w.x_m > 0)
-        p[rk4.P_NREAR] = sum(1 for w in self._driven if w.x_m <= 0)
-        p[rk4.P_G] = GRAVITY_MPS2
         return p
-
-    def _fill_command(self) -> None:
-        c = self._c
-        c[rk4.C_DF], c[rk4.C_DR] = self._steer_cmd
-        c[rk4.C_FDIST], c[rk4.C_NDIST] = self._disturbance
-        if self._wheel_force is not None:
-            c[rk4.C_MODE] = rk4.MODE_FORCE
-            c[rk4.C_FF_FRONT], c[rk4.C_FF_REAR] = self._axle_forces(self._wheel_force)
-        else:
-            c[rk4.C_MODE] = rk4.MODE_SPEED
-            c[rk4.C_VREF] = self._speed_ref
-
-    def stiffness_per_s(self) -> float:
-        """Spectral radius of the model's Jacobian at the current state and command (1/s)."""
-        return rk4.spectral_radius(self._z, self._p, self._c)
-
-    def _check_stiffness(self) -> None:
-        """Substeps for the current speed; LSODA where RK4 would need too many."""
-        speed = abs(float(self._z[nl.I_VU]))
-        if abs(speed - self._checked_speed) <= 0.2 * self._checked_speed:
-            return
-        self._checked_speed = speed
-        rho = self.stiffness_per_s()
-        n_sub = rk4.substeps_for(rho, self._dt) if math.isfinite(rho) else rk4.MAX_SUBSTEPS + 1
-        self.stiff_fallback = n_sub > rk4.MAX_SUBSTEPS
-        self.substeps = min(n_sub, rk4.MAX_SUBSTEPS)
-
-    def reset(self, pose: Pose2D, speed_mps: float) -> VehicleState:
-        state = super().reset(pose, speed_mps)
-        if self.compiled:
-            self._checked_speed = math.nan
-            self._fill_command()
-            self._check_stiffness()
-        return state
-
-    def step(
-        self, command: Command, n_steps: int = 1, out: np.ndarray | None = None
-    ) -> VehicleState:
-        if not self.compiled:
-            return super().step(command, n_steps, out)
-        if self._z is None:
-            raise RuntimeError("call reset() before step()")
-        self._set_command(command)
-        self._fill_command()
-        self._check_stiffness()
-        if self.stiff_fallback:
-            self._solver = {**self._ivp_solver, "method": "LSODA"}
-            return super().step(command, n_steps, out)
-        t0 = self.time_s
-        done, status = rk4.run_interval(
-            self._z,
-            self._p,
-            self._c,
-            self._dt,
-            int(n_steps),
-            self.substeps,
-            self._speed_limit,
-            self._no_out if out is None else out,
-            out is not None,
-        )
-        self._steps += done
-        if status != rk4.STATUS_OK:
-            t_bad = t0 + (done + 1) * self._dt
-            reason = {
-                rk4.STATUS_NONFINITE: "non-finite state",
-                rk4.STATUS_SPEED: f"body speed beyond {self._speed_limit:g} m/s",
-                rk4.STATUS_ROLL: "roll angle beyond 90 degrees: the body rolled over",
-            }[status]
-            raise SimulationError(t_bad, reason)
-        return self._compiled_state()
-
-    def _compiled_state(self) -> VehicleState:
-        rk4.signal_row(self._z, self._p, self._c, self._signal_row)
-        r = self._signal_row.tolist()
-        return VehicleState(
-            self.time_s,
-            *r[:10],
-            self.wheel_names_,
-            tuple(r[11:13]),
-            tuple(r[13:15]),
-            tuple(r[15:17]),
-            tuple(r[17:19]),
-            r[10],
-        )
 
     def _has_roll(self) -> bool:
         return self._roll
@@ -506,13 +563,31 @@ class BicyclePlant(AnalyticPlant):
 
 
 class KinematicPlant(AnalyticPlant):
-    """Kinematic bicycle/tricycle/double-steer plant (no slip; disturbances ignored)."""
+    """Kinematic bicycle/tricycle/double-steer plant (no slip; disturbances ignored).
+
+    ``integrator="rk4"`` (default): compiled fixed-step RK4 over a whole control
+    interval (``concic.plants.analytic.kinematic_rk4``), stiffness-aware as the
+    bicycle plants; ``integrator="solve_ivp"``: ``solve_ivp`` (``method``, ...).
+    """
+
+    _scheme = "rk4"
+    _kernel = kinematic_rk4
+    _n_kernel_aux = kinematic_rk4.N_AUX
 
     def __init__(self, vehicle: Vehicle, physics_dt_s: float, **options: Any) -> None:
         super().__init__(vehicle, physics_dt_s, **options)
         self.params = kin.KinematicParams(vehicle, self.steer_lag_s)
         double = Axle.REAR in vehicle.steered_axles
         self._f = kin.kinematic_double_steer if double else kin.kinematic_bicycle
+
+    def _compiled_params(self) -> np.ndarray:
+        p = np.zeros(kinematic_rk4.N_P)
+        p[: rk4.N_P] = super()._compiled_params()
+        p[rk4.P_VROLL] = self.params.rolling_speed_scale_mps
+        double = self._f is kin.kinematic_double_steer
+        kind = kinematic_rk4.KIND_DOUBLE if double else kinematic_rk4.KIND_BICYCLE
+        p[kinematic_rk4.P_KIND] = kind
+        return p
 
     def _state_names(self) -> tuple[str, ...]:
         return kin.kinematic_state_names(self.params)
@@ -586,22 +661,39 @@ def _axle_loads(v: Vehicle, a_u: float) -> tuple[float, float]:
 
 
 class DiffDriveKinematicPlant(AnalyticPlant):
-    """Kinematic differential drive (thesis 7.4): wheel spin rates are the command."""
+    """Kinematic differential drive (thesis 7.4): wheel spin rates are the command.
+
+    Integrators as ``KinematicPlant`` (the compiled one: ``kinematic_rk4``).
+    """
 
     wheel_names_ = ("drive_left", "drive_right")
+    _scheme = "rk4"
+    _kernel = kinematic_rk4
+    _n_kernel_aux = kinematic_rk4.N_AUX
 
     def __init__(self, vehicle: Vehicle, physics_dt_s: float, **options: Any) -> None:
         super().__init__(vehicle, physics_dt_s, **options)
         self.params = kin.KinematicParams(vehicle, 0.0)
-        self._wheel_cmd = (0.0, 0.0)
+
+    def _compiled_params(self) -> np.ndarray:
+        p = np.zeros(kinematic_rk4.N_P)
+        p[: rk4.N_P] = super()._compiled_params()
+        p[kinematic_rk4.P_KIND] = kinematic_rk4.KIND_DIFFDRIVE
+        p[kinematic_rk4.P_HALF_TRACK] = self.vehicle.half_track_m
+        p[kinematic_rk4.P_LOAD_LEFT], p[kinematic_rk4.P_LOAD_RIGHT] = _static_loads(self.vehicle)
+        return p
 
     def _state_names(self) -> tuple[str, ...]:
         return kin.STATES_DIFFDRIVE
 
     def _initial_state(self, pose: Pose2D, speed_mps: float) -> np.ndarray:
+        return np.array([pose.x_m, pose.y_m, pose.yaw_rad])
+
+    def _set_defaults(self, speed_mps: float) -> None:
+        super()._set_defaults(speed_mps)
         w = speed_mps / self.vehicle.wheel_radius_m
         self._wheel_cmd = (w, w)
-        return np.array([pose.x_m, pose.y_m, pose.yaw_rad])
+        self._c[rk4.C_DF], self._c[rk4.C_DR] = self._wheel_cmd  # the kernel's wheel rates
 
     def _set_command(self, command: Command) -> None:
         if not isinstance(command, WheelSpeedCommand):
@@ -612,6 +704,7 @@ class DiffDriveKinematicPlant(AnalyticPlant):
                 f"{type(command).__name__}",
             )
         self._wheel_cmd = (float(command.left_wheel_radps), float(command.right_wheel_radps))
+        self._c[rk4.C_DF], self._c[rk4.C_DR] = self._wheel_cmd
 
     def _rhs(self, t, z):
         return np.append(kin.diffdrive(t, z[:-1], self._wheel_cmd, self.params), 0.0)
@@ -792,7 +885,15 @@ class LinearPlant(AnalyticPlant):
     ``psi' = Omega`` without small-angle approximation. Per axle signals: the
     linearised slip angles (4.39)-(4.40), ``C beta``, static loads (no forward
     acceleration), rolling speed ``V / r``.
+
+    ``integrator="zoh"`` (default): the exact zero-order-hold step of the
+    lateral, steering and heading states with Simpson's rule for the position
+    (``concic.plants.analytic.linear_zoh``), compiled, a whole control
+    interval per call; ``integrator="solve_ivp"``: ``solve_ivp``.
     """
+
+    _scheme = "zoh"
+    _kernel = linear_zoh
 
     def __init__(self, vehicle: Vehicle, physics_dt_s: float, *, roll: bool, **options: Any):
         _require_steered(vehicle, "linear3" if roll else "linear2")
@@ -803,6 +904,85 @@ class LinearPlant(AnalyticPlant):
         self._i_steer = nl.I_PHI + 1 if roll else nl.I_OMEGA + 1
         self._dist = lin.disturbance_matrix(vehicle, roll)
         self._ab: tuple[np.ndarray, np.ndarray] | None = None
+        self._rho = 0.0
+
+    # --- compiled path: s = (psi, lateral states[, steer angles]), u = (commands, disturbance)
+    def _lti(self) -> tuple[np.ndarray, np.ndarray]:
+        """(F, G) of ``s' = F s + G u`` at the reset speed (see ``linear_zoh``)."""
+        a_mat, b_mat = self._ab
+        n_lat = a_mat.shape[0]
+        lag = self.steer_lag_s > 0
+        ns = 1 + n_lat + (2 if lag else 0)
+        f_mat = np.zeros((ns, ns))
+        g_mat = np.zeros((ns, linear_zoh.N_U))
+        f_mat[0, 2] = 1.0  # psi' = Omega
+        lat = slice(1, 1 + n_lat)
+        f_mat[lat, lat] = a_mat
+        g_mat[lat, 2:] = self._dist
+        if lag:
+            steer = slice(1 + n_lat, ns)
+            f_mat[lat, steer] = b_mat
+            f_mat[steer, steer] = -np.eye(2) / self.steer_lag_s
+            g_mat[steer, :2] = np.eye(2) / self.steer_lag_s
+        else:
+            g_mat[lat, :2] = b_mat
+        return f_mat, g_mat
+
+    def _output_map(self, f_mat: np.ndarray, g_mat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(C, r0): every signal but X and Y as ``C (s, u) + r0``, as ``_signals`` gives them."""
+        v = self.vehicle
+        speed = float(self._z[nl.I_VU])
+        ns = f_mat.shape[0]
+        n_lat = ns - 1 - (2 if self.steer_lag_s > 0 else 0)
+        unit = np.eye(ns + linear_zoh.N_U)
+        i_df = 1 + n_lat if self.steer_lag_s > 0 else ns
+        d_f, d_r = unit[i_df], unit[i_df + 1]
+        vw, om = unit[1], unit[2]
+        c_out = np.zeros((rk4.N_SIGNALS, ns + linear_zoh.N_U))
+        r0 = np.zeros(rk4.N_SIGNALS)
+        c_out[2], r0[3], c_out[4], c_out[5] = unit[0], speed, vw, om
+        if self._roll:
+            c_out[6], c_out[7] = unit[4], unit[3]  # roll angle, roll rate
+        c_out[8], c_out[9] = d_f, d_r
+        c_out[10] = np.hstack([f_mat, g_mat])[1] + speed * om  # a_y = V_w' + V Omega
+        r0[11] = r0[12] = speed / v.wheel_radius_m
+        r0[13], r0[14] = _axle_loads(v, 0.0)
+        a, b = v.cg_to_front_m, v.cg_to_rear_m
+        beta_f = d_f - (vw + a * om) / speed
+        beta_r = d_r - (vw - b * om) / speed
+        c_out[15], c_out[16] = beta_f, beta_r
+        c_out[17] = v.cornering_stiffness_front_n_per_rad * beta_f
+        c_out[18] = v.cornering_stiffness_rear_n_per_rad * beta_r
+        return c_out, r0
+
+    def _compiled_params(self) -> np.ndarray:
+        f_mat, g_mat = self._lti()
+        n_pose = f_mat.shape[0] - (2 if self.steer_lag_s > 0 else 0)
+        # the position integrand varies with the heading and lateral modes (not the lag's)
+        self._rho = float(np.max(np.abs(np.linalg.eigvals(f_mat[:n_pose, :n_pose]))))
+        self.substeps = min(
+            max(1, math.ceil(self._rho * self._dt / linear_zoh.ACCURATE_H_LAMBDA)),
+            rk4.MAX_SUBSTEPS,
+        )
+        c_out, r0 = self._output_map(f_mat, g_mat)
+        self._lti_ops = (f_mat, g_mat, c_out)
+        p = np.zeros(linear_zoh.N_P)
+        p[linear_zoh.P_DT], p[linear_zoh.P_NSUB] = self._dt, self.substeps
+        p[linear_zoh.P_VMAX], p[linear_zoh.P_SPEED] = self._speed_limit, self._z[nl.I_VU]
+        p[linear_zoh.P_ROLL] = 1.0 if self._roll else 0.0
+        p[linear_zoh.P_R0 :] = r0
+        return p
+
+    def _work_array(self) -> np.ndarray:
+        return linear_zoh.work_array(*self._lti_ops, self._dt / self.substeps)
+
+    def stiffness_per_s(self) -> float:
+        """Spectral radius of the heading and lateral modes at the reset speed (1/s)."""
+        return self._rho
+
+    def _check_stiffness(self) -> None:
+        # the ZOH step is exact at any step: substeps (set at reset) serve accuracy only
+        self._checked_speed = abs(float(self._z[nl.I_VU]))
 
     def _has_roll(self) -> bool:
         return self._roll

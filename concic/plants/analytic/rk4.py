@@ -6,8 +6,19 @@ low-speed floors, the optional first-order steering lag, and the plant's PI
 speed loop (``concic.plants.analytic.plant._SpeedLoop``) whose integral is the
 last state, written again here operation for operation in numba.
 ``run_interval`` holds one command for ``n_steps`` physics steps of
-``n_sub`` RK4 substeps each and fills the runner's signal rows inside the
-compiled code.
+``n_sub`` RK4 substeps each, fills the runner's signal rows inside the
+compiled code, and leaves the signal row of the final state in ``sig`` (so the
+plant needs no second kernel call to report its state).
+
+Cost per physics step: four model evaluations. The first RK4 stage of a step
+is the model at the state the previous step ended on, which is also the
+evaluation the signal row of that state needs, so it is computed once and
+used twice; only the interval's first step pays an extra evaluation (the
+command has just changed).
+
+The parameter vector (``P_*``), the command vector (``C_*``), the speed loop
+(``drive_forces``) and the status codes are shared with the kinematic kernel
+(``concic.plants.analytic.kinematic_rk4``).
 
 Stiffness (issue 10: a stiff vehicle must never go unstable silently): RK4 is
 stable for h |lambda| up to about 2.6 in every left-half-plane direction (2.785
@@ -56,16 +67,21 @@ MAX_SUBSTEPS = 64  # beyond this a stiff solver is cheaper than explicit substep
     P_NFRONT,
     P_NREAR,
     P_G,
-) = range(25)
-N_P = 25
+    P_DT,
+    P_NSUB,
+    P_VMAX,
+) = range(28)
+N_P = 28  # P_DT: physics step (s); P_NSUB: RK4 substeps per step; P_VMAX: speed limit (m/s)
 C_DF, C_DR, C_MODE, C_VREF, C_FF_FRONT, C_FF_REAR, C_FDIST, C_NDIST = range(8)
 N_C = 8
 MODE_SPEED, MODE_FORCE = 0, 1
 N_SIGNALS = 11 + 4 * 2  # BODY_SIGNALS, then 4 per-axle signals x (front, rear)
+N_AUX = 11  # per-evaluation signals rhs() leaves in aux
+N_WORK = 6  # rows of the work array: k1, k2, k3, k4, stage state, next state
 
 
 @numba.njit(cache=True)
-def _drive(z, p, c):
+def drive_forces(z, p, c):
     """(front axle force, rear axle force, d integral / dt): the plant's speed loop."""
     if c[C_MODE] == MODE_FORCE:
         return c[C_FF_FRONT], c[C_FF_REAR], 0.0
@@ -93,7 +109,7 @@ def rhs(z, p, c, dz, aux):
         d_f, d_r = z[i_steer], z[i_steer + 1]
     else:
         d_f, d_r = c[C_DF], c[C_DR]
-    ft_f, ft_r, d_int = _drive(z, p, c)
+    ft_f, ft_r, d_int = drive_forces(z, p, c)
     m, a, b = p[P_M], p[P_A], p[P_B]
     wb = a + b
     f_r = p[P_FR]
@@ -185,24 +201,28 @@ STATUS_OK, STATUS_NONFINITE, STATUS_SPEED, STATUS_ROLL = range(4)
 
 
 @numba.njit(cache=True)
-def run_interval(z, p, c, dt, n_steps, n_sub, speed_limit, out, write_out):
-    """``n_steps`` physics steps of ``n_sub`` RK4 substeps; returns (steps done, status).
+def run_interval(z, p, c, work, sig, out, n_steps, write_out):
+    """``n_steps`` physics steps of ``p[P_NSUB]`` RK4 substeps; returns (steps done, status).
 
     z is advanced in place; a step whose state is not finite, too fast or rolled
     over is not taken (z keeps the last good state) and its status is returned.
+    ``work`` (``N_WORK`` x len(z)) is scratch; ``sig[:N_SIGNALS]`` receives the
+    signal row of the final state (``sig[N_SIGNALS:]`` is scratch for the aux).
     """
     n = z.shape[0]
-    k1, k2, k3, k4 = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-    tmp, nxt = np.empty(n), np.empty(n)
-    aux = np.empty(11)
-    row = np.empty(N_SIGNALS)
-    h = dt / n_sub
+    k1, k2, k3, k4, tmp, nxt = work[0], work[1], work[2], work[3], work[4], work[5]
+    aux = sig[N_SIGNALS:]
+    n_sub = int(p[P_NSUB])
+    h = p[P_DT] / n_sub
+    speed_limit = p[P_VMAX]
     roll = p[P_ROLL] != 0.0
+    rhs(z, p, c, k1, aux)  # the command changed: stage 1 of the first step
     for k in range(n_steps):
         for j in range(n):
             nxt[j] = z[j]
-        for _ in range(n_sub):
-            rhs(nxt, p, c, k1, aux)
+        for i in range(n_sub):
+            if i > 0:
+                rhs(nxt, p, c, k1, aux)
             for j in range(n):
                 tmp[j] = nxt[j] + 0.5 * h * k1[j]
             rhs(tmp, p, c, k2, aux)
@@ -223,11 +243,10 @@ def run_interval(z, p, c, dt, n_steps, n_sub, speed_limit, out, write_out):
             return k, STATUS_ROLL
         for j in range(n):
             z[j] = nxt[j]
+        rhs(z, p, c, k1, aux)  # the signals of z, and stage 1 of the next step
         if write_out:
-            rhs(z, p, c, k1, aux)
-            _signals(z, p, aux, row)
-            for j in range(N_SIGNALS):
-                out[k, j] = row[j]
+            _signals(z, p, aux, out[k])
+    _signals(z, p, aux, sig)
     return n_steps, STATUS_OK
 
 
@@ -238,7 +257,7 @@ def jacobian(z, p, c):
     jac = np.empty((n, n))
     zp, zm = z.copy(), z.copy()
     fp, fm = np.empty(n), np.empty(n)
-    aux = np.empty(11)
+    aux = np.empty(N_AUX)
     for j in range(n):
         step = 1e-6 * max(1.0, abs(z[j]))
         zp[j] = z[j] + step
@@ -260,12 +279,3 @@ def spectral_radius(z: np.ndarray, p: np.ndarray, c: np.ndarray) -> float:
 def substeps_for(rho_per_s: float, dt_s: float) -> int:
     """RK4 substeps per physics step that keep h |lambda| within STABLE_H_LAMBDA."""
     return max(1, math.ceil(rho_per_s * dt_s / STABLE_H_LAMBDA))
-
-
-@numba.njit(cache=True)
-def signal_row(z, p, c, row):
-    """The signal row of state z under command c (for the state at a control instant)."""
-    dz = np.empty(z.shape[0])
-    aux = np.empty(11)
-    rhs(z, p, c, dz, aux)
-    _signals(z, p, aux, row)
