@@ -141,3 +141,33 @@ def test_linear_zoh_discretisation_is_the_exact_solution_of_a_scalar_lag():
     tau, h = 0.03, 0.01
     phi_gamma = linear_zoh.discretise(np.array([[-1.0 / tau]]), np.array([[1.0 / tau]]), h)
     np.testing.assert_allclose(phi_gamma, [[math.exp(-h / tau), 1.0 - math.exp(-h / tau)]])
+
+
+@pytest.mark.parametrize("kind", ["nonlinear3", "kinematic"])
+def test_a_held_torque_command_drives_again_after_a_speed_command(kind):
+    """(M a = 2 T / r - f_r W) straight ahead, each time the same torque tuple comes back
+    (the plant keeps the last torques' wheel forces: the mode must still switch)."""
+    v = PRESETS["concic3"]
+    plant = make_plant(kind, v, DT)
+    plant.reset(Pose2D(), 1.0)
+    torques = (2.0, 2.0)
+    expected = (2 * 2.0 / v.wheel_radius_m - v.rolling_resistance * v.weight_n) / v.mass_kg
+    for _ in range(2):
+        s1 = plant.step(SteerCommand(drive_torque_nm=torques), 20)
+        s2 = plant.step(SteerCommand(drive_torque_nm=torques), 50)
+        accel = (s2.forward_speed_mps - s1.forward_speed_mps) / 0.05
+        assert accel == pytest.approx(expected, rel=2e-3)
+        s3 = plant.step(SteerCommand(speed_mps=1.0), 50)
+        assert s3.forward_speed_mps < s2.forward_speed_mps  # the speed loop took over
+
+
+def test_a_signal_buffer_with_too_few_rows_is_refused_before_anything_is_written():
+    from concic.core.errors import InputError
+
+    plant = make_plant("nonlinear3", PRESETS["concic3"], DT)
+    s0 = plant.reset(Pose2D(), 1.0)
+    out = np.zeros((3, len(signal_names(plant.wheel_names))))
+    with pytest.raises(InputError) as err:
+        plant.step(SteerCommand(speed_mps=1.0), 5, out)
+    assert err.value.field == "out"
+    assert not out.any() and plant.time_s == s0.time_s

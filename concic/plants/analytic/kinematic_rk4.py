@@ -42,6 +42,11 @@ P_LOAD_LEFT = rk4.N_P + 2  # diffdrive: static drive-wheel loads (N)
 P_LOAD_RIGHT = rk4.N_P + 3
 N_P = rk4.N_P + 4
 N_AUX = 8  # per-evaluation values rhs() leaves in aux
+# the plant's buffer, as rk4's: [signal row | aux | command | parameters | state]
+B_AUX = rk4.N_SIGNALS
+B_C = B_AUX + N_AUX
+B_P = B_C + rk4.N_C
+B_Z = B_P + N_P
 
 
 @numba.njit(cache=True)
@@ -145,15 +150,18 @@ def _signals(z, p, c, aux, row):
 
 
 @numba.njit(cache=True)
-def run_interval(z, p, c, work, sig, out, n_steps, write_out):
+def run_interval(buf, work, out, n_steps):
     """``n_steps`` physics steps of ``p[P_NSUB]`` RK4 substeps; returns (steps done, status).
 
-    Arguments and status codes as ``rk4.run_interval`` (only ``STATUS_NONFINITE``
-    and ``STATUS_SPEED``, on ``|V_u|``, occur here).
+    Arguments and status codes as ``rk4.run_interval`` (buffer layout ``B_*``
+    here; only ``STATUS_NONFINITE`` and ``STATUS_SPEED``, on ``|V_u|``, occur).
     """
+    if not rk4.out_fits(out, n_steps):
+        return 0, rk4.STATUS_OUT
+    write_out = out.shape[0] > 0
+    sig, aux, c, p, z = buf[: rk4.N_SIGNALS], buf[B_AUX:B_C], buf[B_C:B_P], buf[B_P:B_Z], buf[B_Z:]
     n = z.shape[0]
     k1, k2, k3, k4, tmp, nxt = work[0], work[1], work[2], work[3], work[4], work[5]
-    aux = sig[rk4.N_SIGNALS :]
     n_sub = int(p[rk4.P_NSUB])
     h = p[rk4.P_DT] / n_sub
     speed_limit = p[rk4.P_VMAX]

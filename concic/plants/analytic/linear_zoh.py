@@ -45,6 +45,10 @@ N_U = 4  # inputs: steer commands (front, rear), lateral force, yaw moment
 # parameter vector: physics step, substeps, speed limit, V, roll flag, then r0
 P_DT, P_NSUB, P_VMAX, P_SPEED, P_ROLL, P_R0 = range(6)
 N_P = P_R0 + rk4.N_SIGNALS
+# the plant's buffer, as rk4's without aux: [signal row | command | parameters | state]
+B_C = rk4.N_SIGNALS
+B_P = B_C + rk4.N_C
+B_Z = B_P + N_P
 
 
 def discretise(f_mat: np.ndarray, g_mat: np.ndarray, h_s: float) -> np.ndarray:
@@ -98,13 +102,18 @@ def _row(z, p, work, ns, w, row):
 
 
 @numba.njit(cache=True)
-def run_interval(z, p, c, work, sig, out, n_steps, write_out):
+def run_interval(buf, work, out, n_steps):
     """``n_steps`` physics steps of ``p[P_NSUB]`` ZOH substeps; returns (steps done, status).
 
-    z = (X, Y, psi, V, s[1:], speed-loop integral) is advanced in place (V and
-    the unused integral stay); ``work`` is ``work_array``'s; status codes and
-    ``sig`` as ``rk4.run_interval``.
+    In ``buf`` (layout ``B_*``) the state z = (X, Y, psi, V, s[1:], speed-loop
+    integral) is advanced in place (V and the unused integral stay); ``work``
+    is ``work_array``'s; ``out``, status codes and the signal row at the head
+    of ``buf`` as ``rk4.run_interval``.
     """
+    if not rk4.out_fits(out, n_steps):
+        return 0, rk4.STATUS_OUT
+    write_out = out.shape[0] > 0
+    sig, c, p, z = buf[: rk4.N_SIGNALS], buf[B_C:B_P], buf[B_P:B_Z], buf[B_Z:]
     nw = work.shape[1]
     ns = nw - N_U
     scratch = 2 * ns + rk4.N_SIGNALS

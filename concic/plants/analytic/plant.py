@@ -129,7 +129,6 @@ class AnalyticPlant:
     _n_aux = 1  # controller states after the model's (speed-loop integral)
     _scheme: str | None = None  # the compiled integrator, if the plant has one
     _kernel: Any = None
-    _n_kernel_aux = rk4.N_AUX  # scratch the kernel needs after the signal row
 
     def __init__(
         self,
@@ -164,6 +163,7 @@ class AnalyticPlant:
         self._steers_front = Axle.FRONT in vehicle.steered_axles
         self._steers_rear = Axle.REAR in vehicle.steered_axles
         self._disturbance = (0.0, 0.0)
+        self._torque_cache: tuple = (None, (), (0.0, 0.0))  # (torques, wheel forces, axle forces)
         self._speed_limit = 100.0 * vehicle.max_speed_mps
         self._steps = 0
         self._z: np.ndarray | None = None
@@ -173,10 +173,11 @@ class AnalyticPlant:
         self._checked_speed = math.nan
         self._command: Command | None = None  # the last command loaded (commands are frozen)
         self._c = np.zeros(rk4.N_C)  # the command as the kernels read it
+        self._cv = memoryview(self._c)  # scalar writes of a memoryview cost half numpy's
         self._p = np.zeros(0)
         self._work = np.zeros((0, 0))
-        self._sig = np.zeros(rk4.N_SIGNALS + self._n_kernel_aux)
-        self._no_out = np.zeros((1, rk4.N_SIGNALS))
+        self._buf = self._sig = np.zeros(rk4.N_SIGNALS)
+        self._no_out = np.zeros((0, rk4.N_SIGNALS))  # no rows: the kernel writes none
         self._set_defaults(0.0)
         self._load_solver()
 
@@ -208,46 +209,47 @@ class AnalyticPlant:
         self._z = np.concatenate([x0, np.zeros(self._n_aux)])
         if not self.compiled:
             return self._state(0.0, self._z)
-        self._p = self._compiled_params()
+        self._bind_buffer(self._compiled_params())
         self._work = self._work_array()
+        self._run = self._kernel.run_interval
         self._checked_speed = math.nan
         self._check_stiffness()
         # zero steps: the kernel only writes the signal row of the initial state
-        self._kernel.run_interval(
-            self._z, self._p, self._c, self._work, self._sig, self._no_out, 0, False
-        )
+        self._run(self._buf, self._work, self._no_out, 0)
         return self._state_from_row()
 
     def step(
         self, command: Command, n_steps: int = 1, out: np.ndarray | None = None
     ) -> VehicleState:
-        if not self.compiled:
+        # The closed loop calls this once per control step: the compiled path keeps its
+        # Python to a few attribute reads around one kernel call (issue 11: <= 2.5 us).
+        if not self.compiled or self._z is None:
             return self._step_ivp(command, n_steps, out, self._solver)
-        z = self._z
-        if z is None:
-            raise RuntimeError("call reset() before step()")
         if command is not self._command:
             self._set_command(command)
             self._command = command
+        checked = self._checked_speed
         # not (a <= b): a NaN (no check yet) also checks
-        if not abs(abs(z[nl.I_VU]) - self._checked_speed) <= 0.2 * self._checked_speed:
+        if not abs(abs(self._zv[nl.I_VU]) - checked) <= 0.2 * checked:
             self._check_stiffness()
         if self.stiff_fallback:
             return self._step_ivp(command, n_steps, out, {**self._solver, "method": "LSODA"})
-        done, status = self._kernel.run_interval(
-            z,
-            self._p,
-            self._c,
-            self._work,
-            self._sig,
-            self._no_out if out is None else out,
-            int(n_steps),
-            out is not None,
-        )
+        rows = self._no_out if out is None else out
+        done, status = self._run(self._buf, self._work, rows, n_steps)
         self._steps += done
-        if status != rk4.STATUS_OK:
-            raise self._failure(status, done)
-        return self._state_from_row()
+        if status:
+            raise self._failure(status, done, n_steps, out)
+        r = self._sig.tolist()
+        return VehicleState(
+            self._steps * self._dt,
+            *r[:10],
+            self.wheel_names_,
+            (r[11], r[12]),
+            (r[13], r[14]),
+            (r[15], r[16]),
+            (r[17], r[18]),
+            r[10],
+        )
 
     # --- compiled path -------------------------------------------------------
     def stiffness_per_s(self) -> float:
@@ -279,10 +281,34 @@ class AnalyticPlant:
         p[rk4.P_DT], p[rk4.P_NSUB], p[rk4.P_VMAX] = self._dt, 1, self._speed_limit
         return p
 
+    def _bind_buffer(self, params: np.ndarray) -> None:
+        """One array for the kernel (its ``B_*`` layout); command, parameters and state
+        become views of it."""
+        k = self._kernel
+        buf = np.zeros(k.B_Z + len(self._z))
+        buf[k.B_C : k.B_C + rk4.N_C] = self._c
+        buf[k.B_P : k.B_Z] = params
+        buf[k.B_Z :] = self._z
+        self._buf = buf
+        self._sig = buf[: rk4.N_SIGNALS]
+        self._c = buf[k.B_C : k.B_C + rk4.N_C]
+        self._p = buf[k.B_P : k.B_Z]
+        self._z = buf[k.B_Z :]
+        # scalar reads and writes of a memoryview cost half numpy's
+        self._cv, self._zv = memoryview(self._c), memoryview(self._z)
+
     def _work_array(self) -> np.ndarray:
         return np.zeros((rk4.N_WORK, len(self._z)))
 
-    def _failure(self, status: int, done: int) -> SimulationError:
+    def _failure(
+        self, status: int, done: int, n_steps: int, out: np.ndarray | None
+    ) -> SimulationError | InputError:
+        if status == rk4.STATUS_OUT:
+            return InputError(
+                "plant.step",
+                "out",
+                f"needs {n_steps} rows of {rk4.N_SIGNALS} signals, got shape {np.shape(out)}",
+            )
         reason = {
             rk4.STATUS_NONFINITE: "non-finite state",
             rk4.STATUS_SPEED: f"speed beyond {self._speed_limit:g} m/s",
@@ -308,9 +334,9 @@ class AnalyticPlant:
     def _step_ivp(
         self, command: Command, n_steps: int, out: np.ndarray | None, solver: dict
     ) -> VehicleState:
-        solve_ivp = _solve_ivp()
         if self._z is None:
             raise RuntimeError("call reset() before step()")
+        solve_ivp = _solve_ivp()
         self._set_command(command)
         self._command = command
         t0 = self.time_s
@@ -331,7 +357,7 @@ class AnalyticPlant:
         if out is not None:
             for k in range(n_steps):
                 out[k] = self._row(t_eval[k], sol.y[:, k])
-        self._z = sol.y[:, -1].copy()
+        self._z[:] = sol.y[:, -1]  # in place: the compiled path holds a view of it
         self._steps += n_steps
         return self._state(self.time_s, self._z)
 
@@ -365,27 +391,37 @@ class AnalyticPlant:
                 f"got {type(command).__name__}",
             )
         lim = self._steer_limit
-        front = min(max(command.front_steer_rad, -lim), lim) if self._steers_front else 0.0
-        rear = min(max(command.rear_steer_rad, -lim), lim) if self._steers_rear else 0.0
+        front = rear = 0.0
+        if self._steers_front:
+            f = command.front_steer_rad
+            front = -lim if f < -lim else (lim if f > lim else f)
+        if self._steers_rear:
+            r = command.rear_steer_rad
+            rear = -lim if r < -lim else (lim if r > lim else r)
         self._steer_cmd = (front, rear)
-        c = self._c
+        c = self._cv
         c[rk4.C_DF] = front
         c[rk4.C_DR] = rear
-        if command.drive_torque_nm is not None:
-            torques = tuple(command.drive_torque_nm)
-            if len(torques) != len(self._driven):
-                raise InputError(
-                    "command",
-                    "drive_torque_nm",
-                    f"needs {len(self._driven)} torques (driven wheels "
-                    f"{', '.join(w.name for w in self._driven)}), got {len(torques)}",
-                )
+        torques = command.drive_torque_nm
+        if torques is not None:
+            if type(torques) is not tuple:
+                torques = tuple(torques)
+            cached, forces, axle_forces = self._torque_cache
+            if torques != cached:  # a held torque command skips the per-wheel arithmetic
+                if len(torques) != len(self._driven):
+                    raise InputError(
+                        "command",
+                        "drive_torque_nm",
+                        f"needs {len(self._driven)} torques (driven wheels "
+                        f"{', '.join(w.name for w in self._driven)}), got {len(torques)}",
+                    )
+                forces = tuple(t / w.radius_m for t, w in zip(torques, self._driven, strict=True))
+                axle_forces = self._axle_forces(forces)
+                self._torque_cache = (torques, forces, axle_forces)
             self._speed_ref = None
-            self._wheel_force = tuple(
-                t / w.radius_m for t, w in zip(torques, self._driven, strict=True)
-            )
+            self._wheel_force = forces
             c[rk4.C_MODE] = rk4.MODE_FORCE
-            c[rk4.C_FF_FRONT], c[rk4.C_FF_REAR] = self._axle_forces(self._wheel_force)
+            c[rk4.C_FF_FRONT], c[rk4.C_FF_REAR] = axle_forces
         elif command.speed_mps is not None:
             speed = float(command.speed_mps)
             self._speed_ref = speed
@@ -572,7 +608,6 @@ class KinematicPlant(AnalyticPlant):
 
     _scheme = "rk4"
     _kernel = kinematic_rk4
-    _n_kernel_aux = kinematic_rk4.N_AUX
 
     def __init__(self, vehicle: Vehicle, physics_dt_s: float, **options: Any) -> None:
         super().__init__(vehicle, physics_dt_s, **options)
@@ -669,7 +704,6 @@ class DiffDriveKinematicPlant(AnalyticPlant):
     wheel_names_ = ("drive_left", "drive_right")
     _scheme = "rk4"
     _kernel = kinematic_rk4
-    _n_kernel_aux = kinematic_rk4.N_AUX
 
     def __init__(self, vehicle: Vehicle, physics_dt_s: float, **options: Any) -> None:
         super().__init__(vehicle, physics_dt_s, **options)

@@ -78,6 +78,12 @@ MODE_SPEED, MODE_FORCE = 0, 1
 N_SIGNALS = 11 + 4 * 2  # BODY_SIGNALS, then 4 per-axle signals x (front, rear)
 N_AUX = 11  # per-evaluation signals rhs() leaves in aux
 N_WORK = 6  # rows of the work array: k1, k2, k3, k4, stage state, next state
+# One buffer per plant holds what a kernel call reads and writes (each argument costs the
+# dispatcher ~50 ns): [signal row | aux | command | parameters | state]; offsets B_*.
+B_AUX = N_SIGNALS
+B_C = B_AUX + N_AUX
+B_P = B_C + N_C
+B_Z = B_P + N_P
 
 
 @numba.njit(cache=True)
@@ -197,21 +203,32 @@ def _signals(z, p, aux, row):
         row[11 + j] = aux[3 + j]
 
 
-STATUS_OK, STATUS_NONFINITE, STATUS_SPEED, STATUS_ROLL = range(4)
+STATUS_OK, STATUS_NONFINITE, STATUS_SPEED, STATUS_ROLL, STATUS_OUT = range(5)
 
 
 @numba.njit(cache=True)
-def run_interval(z, p, c, work, sig, out, n_steps, write_out):
+def out_fits(out, n_steps):
+    """Whether ``out`` takes ``n_steps`` signal rows (no row written when it has none)."""
+    return out.shape[0] == 0 or (out.shape[0] >= n_steps and out.shape[1] == N_SIGNALS)
+
+
+@numba.njit(cache=True)
+def run_interval(buf, work, out, n_steps):
     """``n_steps`` physics steps of ``p[P_NSUB]`` RK4 substeps; returns (steps done, status).
 
-    z is advanced in place; a step whose state is not finite, too fast or rolled
-    over is not taken (z keeps the last good state) and its status is returned.
-    ``work`` (``N_WORK`` x len(z)) is scratch; ``sig[:N_SIGNALS]`` receives the
-    signal row of the final state (``sig[N_SIGNALS:]`` is scratch for the aux).
+    ``buf`` (layout ``B_*``): the state z is advanced in place; a step whose
+    state is not finite, too fast or rolled over is not taken (z keeps the last
+    good state) and its status is returned; the signal row of the final state
+    is left at its head. ``work`` (``N_WORK`` x len(z)) is scratch. ``out``:
+    one signal row per step, or no rows (none written); ``STATUS_OUT`` if it
+    has rows but too few.
     """
+    if not out_fits(out, n_steps):
+        return 0, STATUS_OUT
+    write_out = out.shape[0] > 0
+    sig, aux, c, p, z = buf[:N_SIGNALS], buf[B_AUX:B_C], buf[B_C:B_P], buf[B_P:B_Z], buf[B_Z:]
     n = z.shape[0]
     k1, k2, k3, k4, tmp, nxt = work[0], work[1], work[2], work[3], work[4], work[5]
-    aux = sig[N_SIGNALS:]
     n_sub = int(p[P_NSUB])
     h = p[P_DT] / n_sub
     speed_limit = p[P_VMAX]
