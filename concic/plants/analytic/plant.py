@@ -1,9 +1,12 @@
 """Analytical plants: the chapter-4 models behind the ``concic.core.types.Plant`` protocol.
 
-Every plant integrates its model with ``scipy.integrate.solve_ivp`` over each
-``step()`` call (one control interval: the command is constant there, so the
-solver never steps across a discontinuity), with ``t_eval`` at the physics
-steps to fill the runner's signal buffer.
+Each ``step()`` call integrates one control interval (the command is
+constant there, so no integrator steps across a discontinuity) and fills the
+runner's signal buffer at the physics steps. The bicycle, kinematic and linear
+plants do it in one compiled call (``rk4``, ``kinematic_rk4``, ``linear_zoh``:
+fixed step, stiffness-aware, LSODA where RK4 would need too many substeps);
+``integrator="solve_ivp"``, ``nonlinear4w`` and the cases the kernels do not
+model use ``scipy.integrate.solve_ivp`` with ``t_eval`` at the physics steps.
 
 Commands:
 
