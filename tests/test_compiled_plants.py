@@ -171,3 +171,26 @@ def test_a_signal_buffer_with_too_few_rows_is_refused_before_anything_is_written
         plant.step(SteerCommand(speed_mps=1.0), 5, out)
     assert err.value.field == "out"
     assert not out.any() and plant.time_s == s0.time_s
+
+
+@pytest.mark.parametrize("kind", ["nonlinear3", "kinematic", "linear3", "nonlinear4w"])
+def test_a_copied_plant_continues_exactly_as_the_original(kind):
+    """The compiled plants keep command, parameters and state as views of one kernel buffer:
+    a copy (deepcopy, pickle) must not break that aliasing."""
+    import copy
+    import pickle
+
+    v = PRESETS["concic3"]
+    fresh = make_plant(kind, v, DT)
+    plant = copy.deepcopy(fresh)  # before reset: no kernel buffer yet
+    plant.reset(Pose2D(), 1.0)
+    plant.step(SteerCommand(0.05, speed_mps=1.2), 20)
+    twins = [plant, copy.deepcopy(plant), pickle.loads(pickle.dumps(plant))]
+    finals = []
+    for p in twins:
+        p.set_disturbance(5.0, 1.0)
+        for k in range(5):
+            s = p.step(SteerCommand(0.05 - 0.01 * k, speed_mps=1.2), 10)
+        finals.append(s)
+    assert finals[0].yaw_rate_radps != 0.0
+    assert finals[1] == finals[0] and finals[2] == finals[0]

@@ -293,12 +293,33 @@ class AnalyticPlant:
         buf[k.B_P : k.B_Z] = params
         buf[k.B_Z :] = self._z
         self._buf = buf
+        self._bind_views()
+
+    def _bind_views(self) -> None:
+        k, buf = self._kernel, self._buf
         self._sig = buf[: rk4.N_SIGNALS]
         self._c = buf[k.B_C : k.B_C + rk4.N_C]
         self._p = buf[k.B_P : k.B_Z]
         self._z = buf[k.B_Z :]
         # scalar reads and writes of a memoryview cost half numpy's
         self._cv, self._zv = memoryview(self._c), memoryview(self._z)
+
+    # A copy or pickle would make the views independent arrays: rebind them to the buffer.
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        for name in ("_cv", "_zv", "_sig", "_c", "_p", "_z"):
+            state.pop(name, None)
+        if "_zv" not in self.__dict__:  # not bound to a kernel buffer (yet)
+            state.update(_c=self._c, _z=self._z)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        if "_c" in state:
+            self._sig = self._buf
+            self._cv = memoryview(self._c)
+        else:
+            self._bind_views()
 
     def _work_array(self) -> np.ndarray:
         return np.zeros((rk4.N_WORK, len(self._z)))
