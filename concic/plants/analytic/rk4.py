@@ -288,11 +288,6 @@ def jacobian(z, p, c):
     return jac
 
 
-def spectral_radius(z: np.ndarray, p: np.ndarray, c: np.ndarray) -> float:
-    """Largest |eigenvalue| of the model's Jacobian at z (1/s)."""
-    return float(np.max(np.abs(np.linalg.eigvals(jacobian(z, p, c)))))
-
-
 def substeps_for(rho_per_s: float, dt_s: float) -> int:
     """RK4 substeps per physics step that keep h |lambda| within STABLE_H_LAMBDA."""
     return max(1, math.ceil(rho_per_s * dt_s / STABLE_H_LAMBDA))
