@@ -30,9 +30,9 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
+from concic.core.jit import kernel
 from concic.plants.analytic import rk4
 
 KIND_BICYCLE, KIND_DOUBLE, KIND_DIFFDRIVE = 0, 1, 2
@@ -49,7 +49,7 @@ B_P = B_C + rk4.N_C
 B_Z = B_P + N_P
 
 
-@numba.njit(cache=True)
+@kernel
 def rhs(z, p, c, dz, aux):
     """dz/dt of the kinematic model (speed-loop integral last); aux gets what signals need."""
     n = z.shape[0]
@@ -111,7 +111,7 @@ def rhs(z, p, c, dz, aux):
     aux[7] = 0.0
 
 
-@numba.njit(cache=True)
+@kernel
 def _signals(z, p, c, aux, row):
     """The runner's signal row of state z (wheels: front/rear axle, or drive left/right)."""
     row[0] = z[0]
@@ -149,7 +149,7 @@ def _signals(z, p, c, aux, row):
     row[14] = max(weight * a / wb + transfer, 0.0)
 
 
-@numba.njit(cache=True)
+@kernel
 def run_interval(buf, work, out, n_steps):
     """``n_steps`` physics steps of ``p[P_NSUB]`` RK4 substeps; returns (steps done, status).
 
@@ -198,7 +198,7 @@ def run_interval(buf, work, out, n_steps):
     return n_steps, rk4.STATUS_OK
 
 
-@numba.njit(cache=True)
+@kernel
 def jacobian(z, p, c):
     """Central-difference Jacobian of ``rhs`` at z (the speed-loop integral included)."""
     n = z.shape[0]

@@ -34,9 +34,9 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
+from concic.core.jit import kernel
 from concic.plants.analytic import rk4
 
 # h |lambda| per substep: Simpson's relative error on exp(lambda t) is 2e-5 there
@@ -72,13 +72,13 @@ def work_array(f_mat: np.ndarray, g_mat: np.ndarray, out_map: np.ndarray, h_s: f
     return work
 
 
-@numba.njit(cache=True)
+@kernel
 def _pose_rates(speed, psi, vw):
     c, s = math.cos(psi), math.sin(psi)
     return speed * c - vw * s, speed * s + vw * c
 
 
-@numba.njit(cache=True)
+@kernel
 def _matvec(work, first, ns, w, res):
     """res = work[first : first + ns] @ w."""
     for i in range(ns):
@@ -88,7 +88,7 @@ def _matvec(work, first, ns, w, res):
         res[i] = acc
 
 
-@numba.njit(cache=True)
+@kernel
 def _row(z, p, work, ns, w, row):
     """Signal row of the state whose (s, u) is w: C w + r0, with X and Y from z."""
     base = 2 * ns
@@ -101,7 +101,7 @@ def _row(z, p, work, ns, w, row):
     row[1] = z[1]
 
 
-@numba.njit(cache=True)
+@kernel
 def run_interval(buf, work, out, n_steps):
     """``n_steps`` physics steps of ``p[P_NSUB]`` ZOH substeps; returns (steps done, status).
 
