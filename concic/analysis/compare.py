@@ -456,10 +456,12 @@ def run_linear(
 
 
 def validation_options(kind: str) -> dict[str, Any]:
-    """Plant options for validation: the bicycle plants integrate with the adaptive
-    ``solve_ivp`` (error-controlled whatever the physics step), not the fixed-step RK4
-    runs use, so a model compared at its sample step is not judged by its integrator."""
-    return {"integrator": "solve_ivp"} if kind in ("nonlinear3", "nonlinear2") else {}
+    """Plant options for validation: the bicycle and kinematic plants integrate with the
+    adaptive ``solve_ivp`` (error-controlled whatever the physics step), not the fixed-step
+    RK4 runs use, so a model compared at its sample step is not judged by its integrator
+    (the linear plants' zero-order hold is exact at any step)."""
+    adaptive = kind in ("nonlinear3", "nonlinear2", "kinematic")
+    return {"integrator": "solve_ivp"} if adaptive else {}
 
 
 def model_available(kind: str) -> bool:
