@@ -169,7 +169,7 @@ class _RunBuffers:
         self.signals = np.full((n_rows, len(names)), np.nan)
         self.s_hint = np.zeros(n_rows)
         self.c_cmd = np.full((n_ctrl + 1, 3), np.nan)  # front, rear, speed per control step
-        self.errors = np.full((n_rows, 4), np.nan)  # s, e_d, e_theta, kappa
+        self.errors = np.full((4, n_rows), np.nan)  # rows s, e_d, e_theta, kappa (contiguous)
         self.c_time = np.full(n_ctrl + 1, np.nan)
         self.c_measured = np.full((n_ctrl + 1, 3), np.nan)  # offset, heading, speed ref
         self.c_wheels = np.full((n_ctrl + 1, 2), np.nan)
@@ -191,7 +191,7 @@ class _RunBuffers:
             self.s_hint[sl],
         )
         for j in range(4):
-            self.errors[sl, j] = out[j]
+            self.errors[j, sl] = out[j]
         self.filled = upto
 
     def send(
@@ -209,7 +209,7 @@ class _RunBuffers:
         self.fill_errors(path, self.rows)
         sl, cs = slice(rows_from, self.rows), slice(ctrl_from, self.ctrl)
         recorder.send_series(self.columns(sl, cs))
-        errors = (self.errors[sl, 1], self.errors[sl, 2])
+        errors = (self.errors[1, sl], self.errors[2, sl])
         recorder.send_frames(self.time[sl], self.signals[sl], names, errors=errors)
         previews = {} if previews is None else previews
         recorder.send_marks(
@@ -217,11 +217,12 @@ class _RunBuffers:
         )
         return self.rows, self.ctrl
 
-    def held_commands(self, upto: int) -> np.ndarray:
-        """(upto, 3) commands at the physics rate: row r holds the command of the control
-        step it ends (row 0, the initial state, that of the first)."""
+    def held_commands(self, upto: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Front, rear and speed commands at the physics rate (rows 0 .. upto - 1): row r
+        holds the command of the control step it ends (row 0, the initial state, that of
+        the first)."""
         step = np.maximum(np.arange(upto) - 1, 0) // self.n_sub
-        return self.c_cmd[step]
+        return self.c_cmd[step, 0], self.c_cmd[step, 1], self.c_cmd[step, 2]
 
     def columns(self, sl: slice, cs: slice) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         at_control = np.arange(cs.start, cs.stop) * self.n_sub
@@ -230,12 +231,12 @@ class _RunBuffers:
             self.c_time[cs],
             self.signals[sl],
             self.names,
-            errors=(self.errors[sl, 1], self.errors[sl, 2]),
+            errors=(self.errors[1, sl], self.errors[2, sl]),
             control=(
                 *(self.c_measured[cs, j] for j in range(3)),
                 *(self.c_cmd[cs, j] for j in range(3)),
-                self.errors[at_control, 0],
-                self.errors[at_control, 3],
+                self.errors[0, at_control],
+                self.errors[3, at_control],
             ),
             wheel_commands=self.c_wheels[cs] if self.wheel_commanded else None,
         )
@@ -489,24 +490,30 @@ def _result(
     buf.fill_errors(path, buf.rows)
     flush()
     n, m = buf.rows, buf.ctrl
-    travelled = travelled_m(buf.errors[:n, 0], path)
-    held = buf.held_commands(n)
+    travelled = travelled_m(buf.errors[0, :n], path)
+    front, rear, speed = buf.held_commands(n)
+
+    def kept(a: np.ndarray, upto: int) -> np.ndarray:
+        # the whole buffer as it is (nothing else holds it), a copy of the part a shorter run
+        # filled (so a kept result does not hold the rest of the buffer)
+        return a[:upto] if upto == len(a) else a[:upto].copy()
+
     result = RunResult(
         scenario=scenario,
         status=status,
         reason=reason,
         end_time_s=float(buf.time[n - 1]),
-        time_s=buf.time[:n].copy(),
-        signals=buf.signals[:n].copy(),
+        time_s=kept(buf.time, n),
+        signals=kept(buf.signals, n),
         signal_names=names,
         wheel_names=tuple(loop.plant.wheel_names),
-        s_m=buf.errors[:n, 0].copy(),
-        offset_m=buf.errors[:n, 1].copy(),
-        heading_error_rad=buf.errors[:n, 2].copy(),
-        curvature_per_m=buf.errors[:n, 3].copy(),
-        front_steer_cmd_rad=held[:, 0].copy(),
-        rear_steer_cmd_rad=held[:, 1].copy(),
-        speed_cmd_mps=held[:, 2].copy(),
+        s_m=kept(buf.errors[0], n),
+        offset_m=kept(buf.errors[1], n),
+        heading_error_rad=kept(buf.errors[2], n),
+        curvature_per_m=kept(buf.errors[3], n),
+        front_steer_cmd_rad=front,
+        rear_steer_cmd_rad=rear,
+        speed_cmd_mps=speed,
         control_time_s=buf.c_time[:m].copy(),
         measured_offset_m=buf.c_measured[:m, 0].copy(),
         measured_heading_error_rad=buf.c_measured[:m, 1].copy(),
