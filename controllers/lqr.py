@@ -49,7 +49,7 @@ from concic.controllers.base import (
     param,
     require_layout,
 )
-from concic.core.types import Observation, SteerCommand
+from concic.core.types import Observation, SteerCommand, make_steer_command
 from concic.dynamics.tracking import TrackingModel, steady_state, tracking_model
 from concic.paths.base import Path
 from concic.vehicles import Vehicle
@@ -328,8 +328,8 @@ class LqrController:
         u = self._steer(observation)
         rear = u[1] if self.double_steer else 0.0
         vehicle = self.vehicle
-        return SteerCommand(
-            clip_steer(u[0], vehicle), clip_steer(rear, vehicle), observation.speed_ref_mps
+        return make_steer_command(
+            clip_steer(u[0], vehicle), clip_steer(rear, vehicle), observation.speed_ref_mps, None
         )
 
 

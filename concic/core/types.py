@@ -6,11 +6,41 @@ A controller sees only these types, so it cannot tell which plant it drives
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import dataclass, field
-from typing import Protocol, runtime_checkable
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, fields
+from typing import Any, Protocol, TypeVar, runtime_checkable
 
 import numpy as np
+
+T = TypeVar("T")
+
+
+def positional_constructor(cls: type[T]) -> Callable[..., T]:
+    """A function building the frozen dataclass ``cls`` from all its fields, in order.
+
+    The instance is the one ``cls(*values)`` gives (equal, hashable, frozen), built
+    without the frozen ``__init__``'s ``object.__setattr__`` per field, which costs
+    1.9 us for a ``VehicleState``; this takes 0.55 us. The closed loop builds a state,
+    errors, an observation and a step result every control step. Every field must be
+    given: no defaults, no checks (``__post_init__`` is not run), so it is for values
+    code produced, not for user input.
+    """
+    names = [f.name for f in fields(cls)]
+    args = ", ".join(names)
+    if hasattr(cls, "__slots__"):
+        # each slot's descriptor stores past the frozen __setattr__
+        setters = {f"_set_{n}": getattr(cls, n).__set__ for n in names}
+        body = "".join(f"    _set_{n}(o, {n})\n" for n in names)
+    else:
+        setters = {}
+        body = "    d = o.__dict__\n" + "".join(f"    d[{n!r}] = {n}\n" for n in names)
+    source = f"def make({args}):\n    o = _new(_cls)\n{body}    return o\n"
+    scope: dict[str, Any] = {"_new": object.__new__, "_cls": cls, **setters}
+    exec(source, scope)  # generated from the dataclass's own field names
+    make = scope["make"]
+    make.__qualname__ = make.__name__ = f"make_{cls.__name__}"
+    make.__doc__ = f"``{cls.__name__}(*values)`` with every field given (positional_constructor)."
+    return make
 
 
 @dataclass(frozen=True)
@@ -82,6 +112,9 @@ class VehicleState:
     @property
     def speed_mps(self) -> float:
         return float(np.hypot(self.forward_speed_mps, self.lateral_speed_mps))
+
+
+make_vehicle_state = positional_constructor(VehicleState)
 
 
 # Channels a plant writes per physics step into the runner's buffer (Plant.step(out=...)).
@@ -185,3 +218,8 @@ class Observation:
     preview: Sequence[PreviewPoint] = field(default=())
     speed_ref_mps: float = 1.0
     path_length_m: float = float("inf")
+
+
+make_path_errors = positional_constructor(PathErrors)
+make_observation = positional_constructor(Observation)
+make_steer_command = positional_constructor(SteerCommand)

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from concic.core.types import PathErrors, Pose2D, PreviewPoint
+from concic.core.types import PathErrors, Pose2D, PreviewPoint, make_path_errors
 from concic.paths import kernels
 
 DEFAULT_WINDOW_M = 1.5
@@ -175,7 +175,7 @@ class Path:
             float(s_hint) if has_hint else 0.0,
             float(window_m),
         )
-        return PathErrors(s, offset, heading_error, kappa, heading)
+        return make_path_errors(s, offset, heading_error, kappa, heading)
 
     def project_rows(
         self, x: np.ndarray, y: np.ndarray, yaw: np.ndarray, s_hint: np.ndarray

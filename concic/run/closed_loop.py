@@ -55,6 +55,8 @@ from concic.core.types import (
     SteerCommand,
     VehicleState,
     WheelSpeedCommand,
+    make_observation,
+    positional_constructor,
     signal_names,
     state_to_row,
 )
@@ -92,6 +94,9 @@ class StepResult:
     @property
     def done(self) -> bool:
         return self.terminated or self.truncated
+
+
+_make_step_result = positional_constructor(StepResult)
 
 
 def steps_per_control(control_dt_s: float, physics_dt_s: float) -> int:
@@ -290,15 +295,15 @@ class ClosedLoop:
         self.step_count += 1
         self._observe(state)
         reason = self.stop_reason
-        result = StepResult(
-            step=self.step_count,
-            command=command,
-            observation=self.observation,
-            errors=self.errors,
-            terminated=reason is not None and reason != STOP_DURATION,
-            truncated=reason == STOP_DURATION,
-            stop_reason=reason,
-            physics_rows=self._rows,
+        result = _make_step_result(
+            self.step_count,
+            command,
+            self.observation,
+            self.errors,
+            reason is not None and reason != STOP_DURATION,
+            reason == STOP_DURATION,
+            reason,
+            self._rows,
         )
         for hook in self._step_hooks:
             hook(self, result)
@@ -310,7 +315,7 @@ class ClosedLoop:
         err = self._tracker.errors_xy(state.x_m, state.y_m, state.yaw_rad)
         t = state.time_s
         ref = self._speed_reference
-        obs = Observation(
+        obs = make_observation(
             t,
             state,
             err,

@@ -59,6 +59,7 @@ from concic.core.types import (
     SteerCommand,
     VehicleState,
     WheelSpeedCommand,
+    make_vehicle_state,
 )
 from concic.core.units import GRAVITY_MPS2
 from concic.dynamics import kinematic as kin
@@ -243,7 +244,7 @@ class AnalyticPlant:
         if status:
             raise self._failure(status, done, n_steps, out)
         r = self._sig.tolist()
-        return VehicleState(
+        return make_vehicle_state(
             self._steps * self._dt,
             *r[:10],
             self.wheel_names_,
@@ -343,7 +344,7 @@ class AnalyticPlant:
     def _state_from_row(self) -> VehicleState:
         """The state of the kernel's final signal row (two wheels: per axle or drive wheel)."""
         r = self._sig.tolist()
-        return VehicleState(
+        return make_vehicle_state(
             self._steps * self._dt,
             *r[:10],
             self.wheel_names_,

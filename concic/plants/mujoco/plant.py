@@ -60,6 +60,7 @@ from concic.core.types import (
     SteerCommand,
     VehicleState,
     WheelSpeedCommand,
+    make_vehicle_state,
     signal_names,
 )
 from concic.dynamics import tyres as tl
@@ -771,7 +772,7 @@ class MujocoPlant:
     def _state_from_row(self, r: list[float]) -> VehicleState:
         """The state whose ``signal_names`` row is r (positional, in VehicleState's order)."""
         b, nw = N_BODY_SIGNALS, len(self._wheel_names)
-        return VehicleState(
+        return make_vehicle_state(
             self.time_s,
             *r[:10],
             self._wheel_names,
@@ -790,7 +791,7 @@ class MujocoPlant:
         w = self._wout
         # positional, in VehicleState's field order (BODY_SIGNALS minus the last, then
         # the wheels, then lateral_accel_mps2): built once per control step
-        return VehicleState(
+        return make_vehicle_state(
             self.time_s,
             *b[:10],
             self._wheel_names,
