@@ -68,7 +68,8 @@ class Path:
             a.setflags(write=False)
         object.__setattr__(self, "_max_spacing", float(np.max(np.diff(self.s_m))))
         # one contiguous node table for the compiled kernels (concic.paths.kernels)
-        table = np.ascontiguousarray(np.vstack((self.s_m, *arrays)), dtype=float)
+        tangents = (np.cos(self.heading_rad), np.sin(self.heading_rad))
+        table = np.ascontiguousarray(np.vstack((self.s_m, *arrays, *tangents)), dtype=float)
         table.setflags(write=False)
         object.__setattr__(self, "_table", table)
 

@@ -3,12 +3,14 @@
 The closed loop evaluates the path a dozen times per control step (the
 projection's Newton steps, the preview, a controller's curvature look-ups);
 done in Python that is most of a step's cost. These kernels take the path's
-node table ``(5, n)`` = s, x, y, unwrapped heading, curvature and repeat the
-interpolation (cubic Hermite in position and heading, linear curvature,
-straight extensions beyond an open path's ends) and the warm-started
-projection operation for operation, so they give the same numbers as the
-Python definitions they replace. Cached on disk (``concic.core.jit.kernel``):
-compiled once per machine, loaded in milliseconds afterwards.
+node table ``(7, n)``: s, x, y, unwrapped heading, curvature, and the cosine and
+sine of the heading (the Hermite end tangents, computed once per path rather
+than at every evaluation). They repeat the interpolation (cubic Hermite in
+position and heading, linear curvature, straight extensions beyond an open
+path's ends) and the warm-started projection operation for operation, so they
+give the same numbers as the Python definitions they replace. Cached on disk
+(``concic.core.jit.kernel``): compiled once per machine, loaded in milliseconds
+afterwards.
 """
 
 from __future__ import annotations
@@ -48,15 +50,15 @@ def state_at(table, closed, s):
     h00, h10, h01, h11 = 2 * u3 - 3 * u2 + 1, u3 - 2 * u2 + u, -2 * u3 + 3 * u2, u3 - u2
     x = (
         h00 * table[1, i]
-        + h10 * h * math.cos(th0)
+        + h10 * h * table[5, i]
         + h01 * table[1, i + 1]
-        + h11 * h * math.cos(th1)
+        + h11 * h * table[5, i + 1]
     )
     y = (
         h00 * table[2, i]
-        + h10 * h * math.sin(th0)
+        + h10 * h * table[6, i]
         + h01 * table[2, i + 1]
-        + h11 * h * math.sin(th1)
+        + h11 * h * table[6, i + 1]
     )
     th = h00 * th0 + h10 * h * k0 + h01 * th1 + h11 * h * k1
     return x, y, th, (1.0 - u) * k0 + u * k1
@@ -215,7 +217,8 @@ def project_rows(table, closed, x, y, yaw, s_hint, out):
             s += step
             if not closed:
                 s = min(max(s, 0.0), length)
-            if abs(step) < 1e-13:  # Newton from a hint a control step old: converged
+            # Newton converges quadratically: after a step of 1e-9 m the error is ~kappa 1e-18
+            if abs(step) < 1e-9:
                 break
         px, py, th, kappa = state_at(table, closed, s)
         out[0, r] = _normalise(closed, length, s)
