@@ -51,7 +51,7 @@ from concic.run.closed_loop import ClosedLoop
 from concic.run.runner import simulate
 from concic.run.scenario import load_scenario
 
-ROUNDS = 3
+ROUNDS = 5  # this machine's neighbours make single rounds scatter by +/-20 %
 
 
 def _timed(fn) -> float:
@@ -87,8 +87,10 @@ def mujoco_loop_vs_bare() -> dict:
         compiled_ratios.append(step_loop / loop)
     return {
         "ratio": statistics.median(ratios),
+        "ratio_range": (min(ratios), max(ratios)),
         "goal": 0.7,
         "ratio_vs_compiled_step_loop": statistics.median(compiled_ratios),
+        "ratio_vs_compiled_range": (min(compiled_ratios), max(compiled_ratios)),
         "loop_s": min(loops),
         "bare_s": min(bares),
         "compiled_step_loop_s": min(compiled),
@@ -238,6 +240,7 @@ def analytic_vs_python_control() -> dict:
     open_ratios, open_ours, _ = _paired(concic_open, python_control_open)
     return {
         "ratio": statistics.median(ratios),
+        "ratio_range": (min(ratios), max(ratios)),
         "goal": 20.0,
         "concic_s": min(ours),
         "python_control_s": min(theirs),
@@ -329,6 +332,7 @@ def per_step_vs_pythonrobotics() -> dict:
         ratios.append(b / a)
     return {
         "ratio": statistics.median(ratios),
+        "ratio_range": (min(ratios), max(ratios)),
         "goal": 30.0,
         "concic_us_per_step": 1e6 * min(ours),
         "pythonrobotics_us_per_step": 1e6 * min(theirs),

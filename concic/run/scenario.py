@@ -583,10 +583,12 @@ def _check_controller_fits(source: str, spec: ControllerSpec, vehicle: Vehicle, 
     mid-run failure into a refusal before anything is written.
     """
     from concic.controllers import resolve_controller
+    from concic.core.threads import single_blas_thread
 
     try:
         folder = scenario_folder(source)
-        resolve_controller(spec.name, dict(spec.params), folder).reset(vehicle, path)
+        with single_blas_thread():  # the controller's design: small Riccati problems
+            resolve_controller(spec.name, dict(spec.params), folder).reset(vehicle, path)
     except InputError as err:
         raise InputError(
             source, "controller.name", f"{spec.name!r} cannot drive this vehicle: {err.message}"
