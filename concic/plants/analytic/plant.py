@@ -243,17 +243,7 @@ class AnalyticPlant:
         self._steps += done
         if status:
             raise self._failure(status, done, n_steps, out)
-        r = self._sig.tolist()
-        return make_vehicle_state(
-            self._steps * self._dt,
-            *r[:10],
-            self.wheel_names_,
-            (r[11], r[12]),
-            (r[13], r[14]),
-            (r[15], r[16]),
-            (r[17], r[18]),
-            r[10],
-        )
+        return self._state_from_row()
 
     # --- compiled path -------------------------------------------------------
     def stiffness_per_s(self) -> float:
