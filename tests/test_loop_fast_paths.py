@@ -217,3 +217,19 @@ def test_the_run_holds_each_control_step_s_command_over_its_physics_rows() -> No
         assert np.all(result.rear_steer_cmd_rad[rows] == -1e-3 * k)
         assert np.all(result.speed_cmd_mps[rows] == 1.0 + 1e-4 * k)
     assert result.front_steer_cmd_rad[0] == 0.0  # the initial row carries the first command
+
+
+def test_a_run_limits_blas_to_one_thread_and_gives_the_callers_setting_back() -> None:
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    from concic.core.threads import single_blas_thread
+
+    def blas_threads() -> list[int]:
+        return [p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"]
+
+    with threadpool_limits(limits=2, user_api="blas"):  # a caller with a threaded BLAS
+        before = blas_threads()
+        assert before == [2] * len(before) and before, "numpy's BLAS, seen by threadpoolctl"
+        with single_blas_thread():
+            assert blas_threads() == [1] * len(before)
+        assert blas_threads() == before

@@ -11,13 +11,24 @@ outside concic's runs. The CLI also sets ``OPENBLAS_NUM_THREADS=1`` before numpy
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Iterator
 from contextlib import contextmanager
+from typing import Any
+
+
+@functools.cache
+def _blas_libraries() -> Any:
+    """threadpoolctl's inventory of the process's thread pools, taken once: building it
+    scans every loaded library (0.4 ms), limiting through it costs 0.02 ms, and a short
+    sweep run enters ``single_blas_thread`` three times. numpy, and with it its BLAS, is
+    loaded before any run asks."""
+    from threadpoolctl import ThreadpoolController
+
+    return ThreadpoolController()
 
 
 @contextmanager
 def single_blas_thread() -> Iterator[None]:
-    from threadpoolctl import threadpool_limits
-
-    with threadpool_limits(limits=1, user_api="blas"):
+    with _blas_libraries().limit(limits=1, user_api="blas"):
         yield
