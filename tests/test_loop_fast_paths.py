@@ -233,3 +233,11 @@ def test_a_run_limits_blas_to_one_thread_and_gives_the_callers_setting_back() ->
         with single_blas_thread():
             assert blas_threads() == [1] * len(before)
         assert blas_threads() == before
+
+
+def test_a_lazy_preview_s_positions_are_its_points_positions() -> None:
+    path = circle(2.5)
+    fresh = path.lazy_preview(4.0, (0.3, 1.1, 2.0))
+    looked = path.lazy_preview(4.0, (0.3, 1.1, 2.0))
+    points = looked.points()
+    assert fresh.positions() == [(p.x_m, p.y_m) for p in points] == looked.positions()

@@ -221,5 +221,6 @@ class Observation:
 
 
 make_path_errors = positional_constructor(PathErrors)
+make_preview_point = positional_constructor(PreviewPoint)
 make_observation = positional_constructor(Observation)
 make_steer_command = positional_constructor(SteerCommand)

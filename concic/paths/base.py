@@ -25,7 +25,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from concic.core.types import PathErrors, Pose2D, PreviewPoint, make_path_errors
+from concic.core.types import (
+    PathErrors,
+    Pose2D,
+    PreviewPoint,
+    make_path_errors,
+    make_preview_point,
+)
 from concic.paths import kernels
 
 DEFAULT_WINDOW_M = 1.5
@@ -192,7 +198,7 @@ class Path:
         d = np.array(distances_m, dtype=float)
         rows = self.states(float(s) + d).tolist()
         return tuple(
-            PreviewPoint(dj, x, y, wrap_angle(th), kappa)
+            make_preview_point(dj, x, y, wrap_angle(th), kappa)
             for dj, (x, y, th, kappa) in zip(d.tolist(), rows, strict=True)
         )
 
@@ -239,6 +245,14 @@ class LazyPreview(Sequence):
         if self._points is None:
             self._points = self._path.preview(self._s, self._distances)
         return self._points
+
+    def positions(self) -> list[tuple[float, float]]:
+        """(x, y) of each point, without building the points when nobody has looked yet
+        (a recording draws them every control step)."""
+        if self._points is not None:
+            return [(p.x_m, p.y_m) for p in self._points]
+        ahead = self._path.states(float(self._s) + np.asarray(self._distances, dtype=float))
+        return [(x, y) for x, y in ahead[:, :2].tolist()]
 
     def __getitem__(self, index):
         return self.points()[index]

@@ -285,7 +285,9 @@ class _RunObserver:
         buf.c_measured[k] = (e.offset_m, e.heading_error_rad, obs.speed_ref_mps)
         buf.s_hint[1 + k * n_sub : 1 + (k + 1) * n_sub] = loop.errors.s_m
         if self.previews is not None:
-            self.previews[k] = [(p.x_m, p.y_m) for p in obs.preview]
+            ahead = obs.preview
+            positions = getattr(ahead, "positions", None)  # a LazyPreview draws without points
+            self.previews[k] = positions() if positions else [(p.x_m, p.y_m) for p in ahead]
 
     def on_reset(self, loop: Any, obs: Observation) -> None:
         self.buf.signals[0] = state_to_row(loop.state)
