@@ -346,3 +346,37 @@ def test_ctrl_c_mid_run_leaves_a_readable_recording_and_summary(tmp_path: Path) 
     t, offset = read_series(run_dir / "run.rrd")["errors/offset_m"]
     assert t[-1] == pytest.approx(summary["end_time_s"])
     assert abs(offset[0]) == pytest.approx(0.1)
+
+
+def test_a_mujoco_gl_that_mujoco_refuses_is_one_line_and_exit_2(tmp_path: Path) -> None:
+    """mujoco raises on an unknown MUJOCO_GL when it is first imported (a fresh process:
+    this one has imported it already); the command says so in one line, writes nothing."""
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "MUJOCO_GL": "no-such-backend"}
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "concic",
+            "run",
+            "circle",
+            "--set",
+            "simulation.duration_s=0.1",
+            "--no-figures",
+            "--out",
+            str(tmp_path / "runs"),
+        ],
+        env=env,
+        capture_output=True,
+        text=True,
+        check=False,
+        timeout=120,
+    )
+    assert done.returncode == 2, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and "MUJOCO_GL" in lines[0] and "no-such-backend" in lines[0]
+    assert "Traceback" not in done.stderr
+    assert not (tmp_path / "runs").exists() or not any((tmp_path / "runs").rglob("*"))

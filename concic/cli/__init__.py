@@ -106,6 +106,18 @@ def main(argv: list[str] | None = None) -> int:
         # `concic vehicles --json | head`: the reader left; say nothing more to it
         _silence_stdout()
         return 141
+    except RuntimeError as err:
+        # mujoco refuses a MUJOCO_GL it does not know when it is first imported, deep in
+        # whatever module needs it: an input like any other, so one line and exit 2
+        if "MUJOCO_GL" not in str(err):
+            raise
+        value = os.environ.get("MUJOCO_GL", "")
+        print(
+            f"concic: error: environment: MUJOCO_GL: mujoco refuses {value!r} "
+            "(use egl or osmesa headless, glfw with a display, or leave it unset)",
+            file=sys.stderr,
+        )
+        return 2
     finally:
         _restore(previous)
 
