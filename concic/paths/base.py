@@ -188,7 +188,7 @@ class Path:
         self, x: np.ndarray, y: np.ndarray, yaw: np.ndarray, s_hint: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(s, e_d, e_theta in [-pi, pi), kappa) of many poses (contiguous float arrays),
-        five Newton steps from each row's hint (``concic.paths.projection.project_rows``)."""
+        up to five Newton steps from each row's hint (``concic.paths.projection.project_rows``)."""
         out = np.empty((4, x.shape[0]))
         kernels.project_rows(self._table, self.closed, x, y, yaw, s_hint, out)
         return out[0], out[1], out[2], out[3]

@@ -140,20 +140,28 @@ def project(table, closed, max_spacing, x_m, y_m, has_hint, hint_s, window_m):
     if has_hint and closed:
         s = hint + _remainder(s - hint, length)
     for _ in range(4):
-        px, py, th, kappa = state_at(table, closed, s)
-        c, sn = math.cos(th), math.sin(th)
-        dx, dy = x_m - px, y_m - py
-        along = dx * c + dy * sn
-        offset = -dx * sn + dy * c
-        denom = 1.0 - kappa * offset
-        step = along / denom if denom > 0.2 else along
-        step = max(-0.5, min(0.5, step))
-        s += step
-        if not closed:
-            s = min(max(s, 0.0), length)
+        s, step = _newton_step(table, closed, length, x_m, y_m, s)
         if abs(step) < 1e-10:
             break
     return _normalise(closed, length, s)
+
+
+@kernel
+def _newton_step(table, closed, length, x_m, y_m, s):
+    """(s after, step) of one Newton step of the projection of (x, y), from s: the along-track
+    distance over the curvature's correction, at most 0.5 m, clamped to an open path."""
+    px, py, th, kappa = state_at(table, closed, s)
+    c, sn = math.cos(th), math.sin(th)
+    dx, dy = x_m - px, y_m - py
+    along = dx * c + dy * sn
+    offset = -dx * sn + dy * c
+    denom = 1.0 - kappa * offset
+    step = along / denom if denom > 0.2 else along
+    step = max(-0.5, min(0.5, step))
+    s += step
+    if not closed:
+        s = min(max(s, 0.0), length)
+    return s, step
 
 
 @kernel
@@ -207,16 +215,7 @@ def project_rows(table, closed, x, y, yaw, s_hint, out):
     for r in range(x.shape[0]):
         s = s_hint[r]
         for _ in range(5):
-            px, py, th, kappa = state_at(table, closed, s)
-            c, sn = math.cos(th), math.sin(th)
-            dx, dy = x[r] - px, y[r] - py
-            along = dx * c + dy * sn
-            offset = -dx * sn + dy * c
-            denom = 1.0 - kappa * offset
-            step = max(-0.5, min(0.5, along / denom if denom > 0.2 else along))
-            s += step
-            if not closed:
-                s = min(max(s, 0.0), length)
+            s, step = _newton_step(table, closed, length, x[r], y[r], s)
             # Newton converges quadratically: after a step of 1e-9 m the error is ~kappa 1e-18
             if abs(step) < 1e-9:
                 break
