@@ -500,13 +500,13 @@ class MujocoPlant:
         self._row = np.empty(N_BODY_SIGNALS)
         self._spin_dofs = self._itab[:, ty.I_SPIN_DOF].copy()
         self._steps = 0
-        self._run_args = self._loop_arguments()
+        self._python_args, self._run_args = self._loop_arguments()
         self.reset(Pose2D(), 0.0)
 
-    def _loop_arguments(self) -> tuple:
-        """What every step hands the compiled step loop (and, in ``_python_args``, the Python
-        one), gathered once: the tables and the live views of mjData (the bindings build a
-        new view object on every attribute read)."""
+    def _loop_arguments(self) -> tuple[tuple, tuple]:
+        """What every step hands the Python step loop and the compiled one (empty where it
+        is not available), gathered once: the tables and the live views of mjData (the
+        bindings build a new view object on every attribute read)."""
         d = self.data
         views = (
             d.qpos,
@@ -521,11 +521,10 @@ class MujocoPlant:
             d.xfrc_applied,
         )
         tables = (self._itab, self._ftab, self._scalars, self._btab, self._ctl, self._z)
-        self._python_args = (tables, views)
         if not COMPILED_LOOP_AVAILABLE:
-            return ()
+            return (tables, views), ()
         addresses = (MJ_STEP1_ADDRESS, MJ_STEP2_ADDRESS, self.model._address, d._address)
-        return (*addresses, *tables, *views, self._warn, self._wout)
+        return (tables, views), (*addresses, *tables, *views, self._warn, self._wout)
 
     # --- set-up ----------------------------------------------------------------
     def _build_tables(self, tyre_forces: bool, speed_bw: float, wheel_bw: float) -> None:
@@ -784,22 +783,18 @@ class MujocoPlant:
         )
 
     def _state(self) -> VehicleState:
+        """The state read from mjData (where no step has left its signal row)."""
         row = self._row
         d = self.data
         _body_signals(self._btab, d.qpos, d.qvel, d.sensordata, row)
-        b = row.tolist()
         w = self._wout
-        # positional, in VehicleState's field order (BODY_SIGNALS minus the last, then
-        # the wheels, then lateral_accel_mps2): built once per control step
-        return make_vehicle_state(
-            self.time_s,
-            *b[:10],
-            self._wheel_names,
-            tuple(d.qvel[self._spin_dofs].tolist()),
-            tuple(w[:, ty.O_LOAD].tolist()),
-            tuple(w[:, ty.O_SLIP].tolist()),
-            tuple(w[:, ty.O_FY].tolist()),
-            b[10],
+        # the signal row's layout: body signals, then per wheel spin, load, slip, force
+        return self._state_from_row(
+            row.tolist()
+            + d.qvel[self._spin_dofs].tolist()
+            + w[:, ty.O_LOAD].tolist()
+            + w[:, ty.O_SLIP].tolist()
+            + w[:, ty.O_FY].tolist()
         )
 
 
