@@ -173,17 +173,13 @@ def run_interval(buf, work, out, n_steps):
         for i in range(n_sub):
             if i > 0:
                 rhs(nxt, p, c, k1, aux)
-            for j in range(n):
-                tmp[j] = nxt[j] + 0.5 * h * k1[j]
+            rk4.stage_argument(tmp, nxt, 0.5 * h, k1)
             rhs(tmp, p, c, k2, aux)
-            for j in range(n):
-                tmp[j] = nxt[j] + 0.5 * h * k2[j]
+            rk4.stage_argument(tmp, nxt, 0.5 * h, k2)
             rhs(tmp, p, c, k3, aux)
-            for j in range(n):
-                tmp[j] = nxt[j] + h * k3[j]
+            rk4.stage_argument(tmp, nxt, h, k3)
             rhs(tmp, p, c, k4, aux)
-            for j in range(n):
-                nxt[j] = nxt[j] + h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+            rk4.combine_stages(nxt, h, k1, k2, k3, k4)
         for j in range(n):
             if not math.isfinite(nxt[j]):
                 return k, rk4.STATUS_NONFINITE

@@ -213,6 +213,20 @@ def out_fits(out, n_steps):
 
 
 @numba.njit(cache=True)
+def stage_argument(out, base, scale, slope):
+    """out = base + scale slope: the state an RK4 stage evaluates the model at."""
+    for j in range(base.shape[0]):
+        out[j] = base[j] + scale * slope[j]
+
+
+@numba.njit(cache=True)
+def combine_stages(state, h, k1, k2, k3, k4):
+    """state += h / 6 (k1 + 2 k2 + 2 k3 + k4): one RK4 step from its four stages."""
+    for j in range(state.shape[0]):
+        state[j] = state[j] + h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+
+
+@numba.njit(cache=True)
 def run_interval(buf, work, out, n_steps):
     """``n_steps`` physics steps of ``p[P_NSUB]`` RK4 substeps; returns (steps done, status).
 
@@ -240,17 +254,13 @@ def run_interval(buf, work, out, n_steps):
         for i in range(n_sub):
             if i > 0:
                 rhs(nxt, p, c, k1, aux)
-            for j in range(n):
-                tmp[j] = nxt[j] + 0.5 * h * k1[j]
+            stage_argument(tmp, nxt, 0.5 * h, k1)
             rhs(tmp, p, c, k2, aux)
-            for j in range(n):
-                tmp[j] = nxt[j] + 0.5 * h * k2[j]
+            stage_argument(tmp, nxt, 0.5 * h, k2)
             rhs(tmp, p, c, k3, aux)
-            for j in range(n):
-                tmp[j] = nxt[j] + h * k3[j]
+            stage_argument(tmp, nxt, h, k3)
             rhs(tmp, p, c, k4, aux)
-            for j in range(n):
-                nxt[j] = nxt[j] + h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+            combine_stages(nxt, h, k1, k2, k3, k4)
         for j in range(n):
             if not math.isfinite(nxt[j]):
                 return k, STATUS_NONFINITE
