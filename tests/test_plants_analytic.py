@@ -323,3 +323,14 @@ def test_model_hierarchy_agrees_in_gentle_driving(name):
     assert np.max(np.abs(paths[1][:, 1])) > 0.01 * distance  # it did weave
     for other in paths[1:]:
         assert np.max(np.hypot(*(paths[0] - other).T)) < 1e-3 * distance
+
+
+@pytest.mark.parametrize("kind", ["nonlinear3", "kinematic", "mujoco"])
+def test_a_torque_command_needs_one_torque_per_driven_wheel_on_every_plant(kind) -> None:
+    vehicle = PRESETS["concic3"]
+    plant = make_plant(kind, vehicle, 0.001)
+    plant.reset(Pose2D(), 1.0)
+    driven = [w.name for w in vehicle.wheels() if w.driven]
+    with pytest.raises(InputError, match=f"needs {len(driven)} torques .*{driven[-1]}.*got 1"):
+        plant.step(SteerCommand(drive_torque_nm=(1.0,)))
+    plant.step(SteerCommand(drive_torque_nm=(0.5,) * len(driven)))  # the right count is taken

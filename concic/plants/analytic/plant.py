@@ -66,6 +66,7 @@ from concic.dynamics import kinematic as kin
 from concic.dynamics import linear as lin
 from concic.dynamics import nonlinear as nl
 from concic.plants.analytic import kinematic_rk4, linear_zoh, rk4
+from concic.plants.commands import drive_torques
 from concic.vehicles import Axle, Layout, Vehicle
 
 AXLE_WHEELS = ("front", "rear")
@@ -162,6 +163,7 @@ class AnalyticPlant:
         self._loop = _SpeedLoop(vehicle, speed_loop_bandwidth_radps)
         self._solver = {"method": method, "rtol": rtol, "atol": atol}
         self._driven = [w for w in vehicle.wheels() if w.driven]
+        self._driven_names = tuple(w.name for w in self._driven)
         # looked up once: the vehicle is frozen and a command is set every control step
         self._steer_limit = vehicle.max_steer_rad
         self._steers_front = Axle.FRONT in vehicle.steered_axles
@@ -419,17 +421,9 @@ class AnalyticPlant:
         c[rk4.C_DR] = rear
         torques = command.drive_torque_nm
         if torques is not None:
-            if type(torques) is not tuple:
-                torques = tuple(torques)
+            torques = drive_torques(torques, self._driven_names)
             cached, forces, axle_forces = self._torque_cache
             if torques != cached:  # a held torque command skips the per-wheel arithmetic
-                if len(torques) != len(self._driven):
-                    raise InputError(
-                        "command",
-                        "drive_torque_nm",
-                        f"needs {len(self._driven)} torques (driven wheels "
-                        f"{', '.join(w.name for w in self._driven)}), got {len(torques)}",
-                    )
                 forces = tuple(t / w.radius_m for t, w in zip(torques, self._driven, strict=True))
                 axle_forces = self._axle_forces(forces)
                 self._torque_cache = (torques, forces, axle_forces)

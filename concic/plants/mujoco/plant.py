@@ -64,6 +64,7 @@ from concic.core.types import (
     signal_names,
 )
 from concic.dynamics import tyres as tl
+from concic.plants.commands import drive_torques
 from concic.plants.mujoco import tyres as ty
 from concic.plants.mujoco.model import compile_model, max_drive_torque_nm
 from concic.vehicles import Axle, Layout, Vehicle
@@ -593,6 +594,7 @@ class MujocoPlant:
         self._front_act = tuple(self._steer_act.get(Axle.FRONT, ()))
         self._rear_act = tuple(self._steer_act.get(Axle.REAR, ()))
         self._driven = [i for i, wd in enumerate(self.designs) if wd.spec.driven]
+        self._driven_names = tuple(self._wheel_names[i] for i in self._driven)
         ctl = np.zeros(N_C)
         ctl[C_KP] = 2.0 * speed_bw
         ctl[C_KI] = speed_bw**2
@@ -751,14 +753,7 @@ class MujocoPlant:
             for actuator in self._rear_act:
                 ctrl[actuator] = rear
         if command.drive_torque_nm is not None:
-            torques = tuple(command.drive_torque_nm)
-            if len(torques) != len(self._driven):
-                raise InputError(
-                    "command",
-                    "drive_torque_nm",
-                    f"needs {len(self._driven)} torques (driven wheels "
-                    f"{', '.join(self._wheel_names[i] for i in self._driven)}), got {len(torques)}",
-                )
+            torques = drive_torques(command.drive_torque_nm, self._driven_names)
             for i, t in zip(self._driven, torques, strict=True):
                 ctrl[self._itab[i, ty.I_ACTUATOR]] = float(t)
             self._ctl[C_MODE] = MODE_TORQUE
