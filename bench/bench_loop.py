@@ -113,11 +113,13 @@ def _held_drive(vehicle) -> tuple[tuple[float, ...], list[float]]:
     return torque, [share * n_front, share * (len(driven) - n_front)]
 
 
-def _paired(concic_run, python_control_run) -> tuple[list[float], list[float], list[float]]:
+def _paired(ours_s, theirs_s) -> tuple[list[float], list[float], list[float]]:
+    """ROUNDS back-to-back measurements of both sides (each callable returns its seconds):
+    (theirs / ours per round, ours, theirs)."""
     ratios, ours, theirs = [], [], []
     for _ in range(ROUNDS):
-        a = _timed(concic_run)
-        b = _timed(python_control_run)
+        a = ours_s()
+        b = theirs_s()
         ours.append(a)
         theirs.append(b)
         ratios.append(b / a)
@@ -204,7 +206,9 @@ def analytic_vs_python_control() -> dict:
 
     ours_y = concic_closed()  # compile
     theirs_y = python_control_closed()[:: round(control_dt / dt)]
-    ratios, ours, theirs = _paired(concic_closed, python_control_closed)
+    ratios, ours, theirs = _paired(
+        lambda: _timed(concic_closed), lambda: _timed(python_control_closed)
+    )
 
     # the open-loop manoeuvre, commands from outside the loop
     steer = _manoeuvre(duration, control_dt)
@@ -237,7 +241,9 @@ def analytic_vs_python_control() -> dict:
         control.input_output_response(vehicle_sys, t, u_open, x0_open)
 
     concic_open()  # compile
-    open_ratios, open_ours, _ = _paired(concic_open, python_control_open)
+    open_ratios, open_ours, _ = _paired(
+        lambda: _timed(concic_open), lambda: _timed(python_control_open)
+    )
     return {
         "ratio": statistics.median(ratios),
         "ratio_range": (min(ratios), max(ratios)),
@@ -323,13 +329,10 @@ def per_step_vs_pythonrobotics() -> dict:
             loop.step()
         return (time.perf_counter() - t0) / n_ctrl
 
-    ratios, ours, theirs = [], [], []
-    for _ in range(ROUNDS):
-        a = concic_steps()
-        b = _timed(lambda: _pr_run(cx, cy, cyaw, ck, n_pr, 0.1, wheelbase, 1.0)) / n_pr
-        ours.append(a)
-        theirs.append(b)
-        ratios.append(b / a)
+    def pythonrobotics_step_s() -> float:
+        return _timed(lambda: _pr_run(cx, cy, cyaw, ck, n_pr, 0.1, wheelbase, 1.0)) / n_pr
+
+    ratios, ours, theirs = _paired(concic_steps, pythonrobotics_step_s)
     return {
         "ratio": statistics.median(ratios),
         "ratio_range": (min(ratios), max(ratios)),
