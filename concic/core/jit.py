@@ -25,6 +25,7 @@ read process-specific values such as a C function's address from a global:
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib.machinery
 import os
@@ -133,8 +134,11 @@ def dependency_files(module: str) -> dict[str, str]:
     return files
 
 
+@functools.cache
 def dependency_stamp(module: str) -> str:
-    """Hex digest over the contents of ``dependency_files(module)``, in a fixed order."""
+    """Hex digest over the contents of ``dependency_files(module)``, in a fixed order; once
+    per module and process (every kernel of a module asks for it when it is decorated, and a
+    process compiles a kernel against the files as they were when it loaded them)."""
     h = hashlib.sha256()
     for name, path in sorted(dependency_files(module).items()):
         spec = _find_spec(name)
