@@ -211,20 +211,10 @@ class PathTrackingTask:
         if self.recorder is not None:
             self.recorder.add_reward(t, float(reward))
             if result.done:
-                self.recorder.finish(*self._end_status(result))
-        return self.last_observation, float(reward), result.terminated, result.truncated, info
+                from concic.run.runner import end_status
 
-    def _end_status(self, result: Any) -> tuple[str, str]:
-        """The run summary's status and reason for an episode's end (as ``concic run``)."""
-        t = result.observation.time_s
-        if result.stop_reason == "max_offset":
-            return "left_path", (
-                f"|offset| {abs(result.errors.offset_m):.3g} m exceeded max_offset_m "
-                f"{self.max_offset_m:g} m at t = {t:.3f} s"
-            )
-        if result.stop_reason == "path_end":
-            return "completed", f"reached the end of the path at t = {t:.3f} s"
-        return "completed", "ran the scenario's full duration"
+                self.recorder.finish(*end_status(self.loop))
+        return self.last_observation, float(reward), result.terminated, result.truncated, info
 
     def close(self) -> None:
         """Close an episode still being recorded (its summary says it was cut short)."""

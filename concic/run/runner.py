@@ -361,8 +361,6 @@ def simulate(
     run.flush = flush
     run.previews = {} if recorder is not None else None
     run.on_control_step = on_control_step
-    sim = scenario.simulation
-    status, reason = "completed", "ran the scenario's full duration"
     error_text = None
     wall0 = time.perf_counter()
     try:
@@ -370,15 +368,7 @@ def simulate(
             loop.reset()
             while not loop.done:
                 loop.step()
-        t_stop = loop.state.time_s
-        if loop.stop_reason == "max_offset":
-            status = "left_path"
-            reason = (
-                f"|offset| {abs(loop.errors.offset_m):.3g} m exceeded max_offset_m "
-                f"{sim.max_offset_m:g} m at t = {t_stop:.3f} s"
-            )
-        elif loop.stop_reason == "path_end":
-            reason = f"reached the end of the path at t = {t_stop:.3f} s"
+        status, reason = end_status(loop)
     except SimulationError as err:
         status, reason = "diverged", f"at t = {err.time_s:.4f} s: {err.reason}"
     except KeyboardInterrupt as err:
@@ -396,6 +386,20 @@ def simulate(
         run.bar.close()
     wall = time.perf_counter() - wall0
     return _result(scenario, loop, buf, status, reason, wall, flush, revision, error_text)
+
+
+def end_status(loop: Any) -> tuple[str, str]:
+    """The run status and reason of a ``ClosedLoop`` that has ended: left the path (past
+    its ``max_offset_m``), reached an open path's end, or ran its full duration."""
+    t_stop = loop.state.time_s
+    if loop.stop_reason == "max_offset":
+        return "left_path", (
+            f"|offset| {abs(loop.errors.offset_m):.3g} m exceeded max_offset_m "
+            f"{loop.max_offset_m:g} m at t = {t_stop:.3f} s"
+        )
+    if loop.stop_reason == "path_end":
+        return "completed", f"reached the end of the path at t = {t_stop:.3f} s"
+    return "completed", "ran the scenario's full duration"
 
 
 def build_loop(
