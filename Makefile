@@ -15,19 +15,24 @@ endif
 endif
 
 # .ci/install-pymjcf: PyMJCF (dm-control, the compose extra) where labmaze cannot install
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml setup.py
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -e '.[dev]'
 	$(PY) .ci/install-pymjcf
 	touch $@
 
-.PHONY: demo test lint bench wheel-smoke test-pythons
+.PHONY: demo test lint kernels bench wheel-smoke test-pythons
 demo: $(STAMP)
 	$(VENV)/bin/concic demo
 
-test: lint
+test: lint kernels
 	$(PY) -m pytest -q -n 2
+
+# the editable install built the kernels ahead of time (setup.py); after an edit below a
+# kernel they would run on numba's JIT instead: rebuild them in place first (~40 s)
+kernels: $(STAMP)
+	$(PY) -m concic.core.aot_build --if-stale concic
 
 # ruff, then the layer contracts (.importlinter) on the installed layout, staged in a temporary
 # folder: grimp reads packages from the filesystem and cannot see setuptools' package-dir

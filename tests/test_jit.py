@@ -22,8 +22,8 @@ from concic.core.jit import dependency_files, kernel
 REPO = Path(__file__).resolve().parents[1]
 
 
-def _child(code: str, cwd: Path, extra_path: Path | None = None) -> dict:
-    env = dict(os.environ)
+def _child(code: str, cwd: Path, extra_path: Path | None = None, **env_set: str) -> dict:
+    env = {**os.environ, **env_set}
     if extra_path is not None:
         env["PYTHONPATH"] = os.pathsep.join([str(extra_path), env.get("PYTHONPATH", "")])
     done = subprocess.run(
@@ -87,8 +87,9 @@ def test_an_edit_in_a_file_below_the_kernel_invalidates_its_cache(tmp_path):
 
 
 def test_the_mujoco_loop_and_path_kernels_load_from_the_cache_in_a_fresh_process(tmp_path):
-    """The fixed cost of a MuJoCo run: _run (and every kernel a step and a projection call)
-    comes from the disk cache in a new process, nothing is compiled there."""
+    """Where there is no ahead-of-time build (CONCIC_JIT=1 here), the fixed cost of a MuJoCo
+    run: _run (and every kernel a step and a projection call) comes from the disk cache in a
+    new process, nothing is compiled there."""
     probe = """
         import gc, json
         import numpy as np
@@ -114,9 +115,10 @@ def test_the_mujoco_loop_and_path_kernels_load_from_the_cache_in_a_fresh_process
             "misses": sorted(d.__name__ for d in used if d.stats.cache_misses),
         }))
     """
-    warm = _child(probe, tmp_path)  # compiles and saves whatever is not cached yet
+    # compiles and saves whatever is not cached yet
+    warm = _child(probe, tmp_path, CONCIC_JIT="1")
     assert warm["compiled_loop"]
-    fresh = _child(probe, tmp_path)
+    fresh = _child(probe, tmp_path, CONCIC_JIT="1")
     assert fresh["run_hits"] >= 1
     assert fresh["misses"] == []
     assert "concic.plants.mujoco.plant._run" in fresh["used"]
@@ -132,9 +134,12 @@ def test_the_stamp_follows_imports_inside_the_package_only():
         assert name in files
     assert not any(name.startswith(("concic.run", "concic.cli")) for name in files)
     assert all(name == "concic" or name.startswith("concic.") for name in files)
+    # the JIT's cache and intrinsic (jit_numba, imported from inside jit's functions) too
     assert set(dependency_files("concic.paths.kernels")) == {
         "concic.paths.kernels",
+        "concic.core",
         "concic.core.jit",
+        "concic.core.jit_numba",
     }
 
 

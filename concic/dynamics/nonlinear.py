@@ -298,7 +298,12 @@ def _four_wheel_nonlinear_tyres(p: FourWheelParams, beta, cd, sd, fx_slip, roll_
     return a_u, load, fx, fy
 
 
-@kernel
+@kernel(
+    aot=(
+        "i8, f8[::1], f8[::1], f8[::1], f8[::1], f8[:], f8[::1], f8[::1], f8[::1], "
+        "f8[::1], f8[::1], f8[::1], f8[::1], f8[::1]"
+    )
+)
 def _four_wheel_tyre_solve(
     code, beta, stiffness, n0, n1, n_roll, fx_slip, roll_sign, cd, sd, law, fx, fy, load
 ):

@@ -64,7 +64,7 @@ def model_code(name: str) -> int:
     return TYRE_MODELS.index(name)
 
 
-@kernel
+@kernel(aot="f8, f8, f8")
 def fiala_lateral_force(beta, c_n_per_rad, peak_n):
     """Fiala brush model: slope C at zero slip, ``|F_y| <= peak`` reached at tan b = 3 peak / C."""
     if peak_n <= 0.0:
@@ -76,7 +76,7 @@ def fiala_lateral_force(beta, c_n_per_rad, peak_n):
     return math.copysign(3.0 * peak_n * (z - z * z + z * z * z / 3.0), beta)
 
 
-@kernel
+@kernel(aot="f8, f8, f8, f8, f8")
 def pacejka_lateral_force(beta, c_n_per_rad, peak_n, shape, curvature):
     """Magic formula with slope C at zero slip and peak D = ``peak_n`` (for shape >= 1)."""
     if peak_n <= 0.0:
@@ -85,7 +85,7 @@ def pacejka_lateral_force(beta, c_n_per_rad, peak_n, shape, curvature):
     return peak_n * math.sin(shape * math.atan(x - curvature * (x - math.atan(x))))
 
 
-@kernel
+@kernel(aot="i8, f8, f8, f8, f8, f8, f8")
 def load_scaled(model, c_n_per_rad, mu, load_n, nominal_load_n, peak_exponent, stiffness_exponent):
     """(cornering stiffness, lateral peak) of one tyre at load N (module docstring)."""
     if load_n <= 0.0:
@@ -99,7 +99,7 @@ def load_scaled(model, c_n_per_rad, mu, load_n, nominal_load_n, peak_exponent, s
     return c, mu * load_n
 
 
-@kernel
+@kernel(aot="i8, f8, f8, f8, f8, f8, f8, f8, f8, f8")
 def lateral_force(
     model, beta, c_n_per_rad, mu, load_n, nominal_load_n, shape, curvature, p_exp, q_exp
 ):
@@ -112,7 +112,7 @@ def lateral_force(
     return c * beta, peak
 
 
-@kernel
+@kernel(aot="f8, f8, f8, f8")
 def friction_ellipse(fx, fy, fx_max, fy_max):
     """(F_x, F_y) inside the ellipse (F_x/F_x,max)^2 + (F_y/F_y,max)^2 <= 1, side force first.
 

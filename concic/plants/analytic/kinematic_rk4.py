@@ -149,7 +149,7 @@ def _signals(z, p, c, aux, row):
     row[14] = max(weight * a / wb + transfer, 0.0)
 
 
-@kernel
+@kernel(aot="f8[::1], f8[:, ::1], f8[:, :], i8")
 def run_interval(buf, work, out, n_steps):
     """``n_steps`` physics steps of ``p[P_NSUB]`` RK4 substeps; returns (steps done, status).
 
@@ -194,7 +194,7 @@ def run_interval(buf, work, out, n_steps):
     return n_steps, rk4.STATUS_OK
 
 
-@kernel
+@kernel(aot="f8[::1], f8[::1], f8[::1]")
 def jacobian(z, p, c):
     """Central-difference Jacobian of ``rhs`` at z (the speed-loop integral included)."""
     n = z.shape[0]

@@ -101,7 +101,7 @@ def _row(z, p, work, ns, w, row):
     row[1] = z[1]
 
 
-@kernel
+@kernel(aot="f8[::1], f8[:, ::1], f8[:, :], i8")
 def run_interval(buf, work, out, n_steps):
     """``n_steps`` physics steps of ``p[P_NSUB]`` ZOH substeps; returns (steps done, status).
 

@@ -50,6 +50,7 @@ from typing import Any
 
 import numpy as np
 
+from concic.core import jit
 from concic.core.errors import InputError, SimulationError
 from concic.core.types import (
     BODY_SIGNALS,
@@ -217,7 +218,8 @@ class AnalyticPlant:
             return self._state(0.0, self._z)
         self._bind_buffer(self._compiled_params())
         self._work = self._work_array()
-        self._run = self._kernel.run_interval
+        # checked once for these arrays (jit.trusted); step() checks the one that changes, out
+        self._run = jit.trusted(self._kernel.run_interval, self._buf, self._work, self._no_out, 0)
         self._checked_speed = math.nan
         self._check_stiffness()
         # zero steps: the kernel only writes the signal row of the initial state
@@ -240,7 +242,12 @@ class AnalyticPlant:
             self._check_stiffness()
         if self.stiff_fallback:
             return self._step_ivp(command, n_steps, out, {**self._solver, "method": "LSODA"})
-        rows = self._no_out if out is None else out
+        if out is None:
+            rows = self._no_out
+        elif type(out) is np.ndarray and out.dtype == np.float64 and out.ndim == 2:
+            rows = out
+        else:
+            raise InputError("plant.step", "out", f"must be a 2-D float64 array, got {out!r:.60}")
         done, status = self._run(self._buf, self._work, rows, n_steps)
         self._steps += done
         if status:
@@ -302,6 +309,8 @@ class AnalyticPlant:
         state = dict(self.__dict__)
         for name in ("_cv", "_zv", "_sig", "_c", "_p", "_z"):
             state.pop(name, None)
+        if "_run" in state:  # a prebuilt function is not picklable; its kernel is
+            state["_run"] = self._kernel.run_interval
         if "_zv" not in self.__dict__:  # not bound to a kernel buffer (yet)
             state.update(_c=self._c, _z=self._z)
         return state

@@ -34,8 +34,9 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
+
+from concic.core.jit import kernel
 
 STABLE_H_LAMBDA = 2.5  # inside RK4's stability region in every left-half-plane direction
 MAX_SUBSTEPS = 64  # beyond this a stiff solver is cheaper than explicit substeps
@@ -86,7 +87,7 @@ B_P = B_C + N_C
 B_Z = B_P + N_P
 
 
-@numba.njit(cache=True)
+@kernel
 def drive_forces(z, p, c):
     """(front axle force, rear axle force, d integral / dt): the plant's speed loop."""
     if c[C_MODE] == MODE_FORCE:
@@ -104,7 +105,7 @@ def drive_forces(z, p, c):
     return share * p[P_NFRONT], share * p[P_NREAR], d_int
 
 
-@numba.njit(cache=True)
+@kernel
 def rhs(z, p, c, dz, aux):
     """dz/dt of the bicycle model plus speed-loop integral; aux (11) gets the signals."""
     roll = p[P_ROLL] != 0.0
@@ -184,7 +185,7 @@ def rhs(z, p, c, dz, aux):
     aux[10] = fy_r
 
 
-@numba.njit(cache=True)
+@kernel
 def _signals(z, p, aux, row):
     """The runner's signal row (``signal_names(("front", "rear"))``) of state z."""
     roll = p[P_ROLL] != 0.0
@@ -206,27 +207,27 @@ def _signals(z, p, aux, row):
 STATUS_OK, STATUS_NONFINITE, STATUS_SPEED, STATUS_ROLL, STATUS_OUT = range(5)
 
 
-@numba.njit(cache=True)
+@kernel
 def out_fits(out, n_steps):
     """Whether ``out`` takes ``n_steps`` signal rows (no row written when it has none)."""
     return out.shape[0] == 0 or (out.shape[0] >= n_steps and out.shape[1] == N_SIGNALS)
 
 
-@numba.njit(cache=True)
+@kernel
 def stage_argument(out, base, scale, slope):
     """out = base + scale slope: the state an RK4 stage evaluates the model at."""
     for j in range(base.shape[0]):
         out[j] = base[j] + scale * slope[j]
 
 
-@numba.njit(cache=True)
+@kernel
 def combine_stages(state, h, k1, k2, k3, k4):
     """state += h / 6 (k1 + 2 k2 + 2 k3 + k4): one RK4 step from its four stages."""
     for j in range(state.shape[0]):
         state[j] = state[j] + h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
 
 
-@numba.njit(cache=True)
+@kernel(aot="f8[::1], f8[:, ::1], f8[:, :], i8")
 def run_interval(buf, work, out, n_steps):
     """``n_steps`` physics steps of ``p[P_NSUB]`` RK4 substeps; returns (steps done, status).
 
@@ -277,7 +278,7 @@ def run_interval(buf, work, out, n_steps):
     return n_steps, STATUS_OK
 
 
-@numba.njit(cache=True)
+@kernel(aot="f8[::1], f8[::1], f8[::1]")
 def jacobian(z, p, c):
     """Central-difference Jacobian of ``rhs`` at z (the speed-loop integral included)."""
     n = z.shape[0]

@@ -51,8 +51,9 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from concic.core import jit
 from concic.core.errors import InputError, SimulationError
-from concic.core.jit import JIT_ENABLED, call_void_pp, kernel
+from concic.core.jit import JIT_ENABLED, kernel
 from concic.core.types import (
     BODY_SIGNALS,
     Command,
@@ -171,7 +172,7 @@ TIP_COS = 0.5  # base z axis more than 60 degrees from vertical: the vehicle tip
 N_BODY_SIGNALS = len(BODY_SIGNALS)  # _body_signals writes them in this order
 
 
-@kernel
+@kernel(aot="i8[::1], f8[::1], f8[::1], f8[::1], f8[::1]")
 def _body_signals(btab, qpos, qvel, sensordata, row):
     """The BODY_SIGNALS of the state after ``mj_step2`` (from qpos/qvel, not the stale xpos)."""
     a = btab[B_QPOS_FREE]
@@ -275,7 +276,13 @@ def _disturbance(btab, ctl, qpos, xpos, xipos, xfrc):
     xfrc[b, 5] = rx * fy_w - ry * fx_w + ctl[C_DIST_MZ]
 
 
-@kernel
+@kernel(
+    aot=(
+        "i8[:, ::1], f8[:, ::1], f8[::1], i8[::1], f8[::1], f8[::1], f8[::1], f8[::1], "
+        "f8[::1], f8[::1], f8[:, ::1], f8[:, ::1], f8[:, ::1], f8[:, ::1], f8[:, ::1], "
+        "f8[:, ::1], f8[:, ::1]"
+    )
+)
 def _before_step2(
     itab,
     ftab,
@@ -304,7 +311,12 @@ def _before_step2(
     _disturbance(btab, ctl, qpos, xpos, xipos, xfrc)
 
 
-@kernel
+@kernel(
+    aot=(
+        "i8, i8[:, ::1], i8[::1], f8[::1], f8[::1], f8[::1], f8[::1], i4[:], i4[::1], "
+        "f8[:, ::1], f8[::1], f8[:, :], b1"
+    )
+)
 def _after_step2(
     k, itab, btab, ctl, qpos, qvel, sensordata, warn, warn0, wout, row, out, write_out
 ):
@@ -379,7 +391,13 @@ def _run_python(n_steps, model, data, tables, views, warn, wout, out, write_out)
 
 # Cached on disk like the kernels it calls: mj_step1 / mj_step2 are called through their
 # addresses (call_void_pp), passed in as integers, as are the model and data pointers.
-@kernel
+@kernel(
+    aot=(
+        "i8, i8, i8, i8, i8, i8[:, ::1], f8[:, ::1], f8[::1], i8[::1], f8[::1], f8[::1], "
+        "f8[::1], f8[::1], f8[::1], f8[::1], f8[:, ::1], f8[:, ::1], f8[:, ::1], f8[:, "
+        "::1], f8[:, ::1], f8[:, ::1], i4[:], f8[:, ::1], f8[:, :], b1"
+    )
+)
 def _run(
     n_steps,
     step1_address,
@@ -411,7 +429,7 @@ def _run(
     warn0 = warn.copy()
     row = np.empty(N_BODY_SIGNALS)
     for k in range(n_steps):
-        call_void_pp(step1_address, model_ptr, data_ptr)
+        jit.call_void_pp(step1_address, model_ptr, data_ptr)
         _before_step2(
             itab,
             ftab,
@@ -431,7 +449,7 @@ def _run(
             xfrc,
             wout,
         )
-        call_void_pp(step2_address, model_ptr, data_ptr)
+        jit.call_void_pp(step2_address, model_ptr, data_ptr)
         status = _after_step2(
             k, itab, btab, ctl, qpos, qvel, sensordata, warn, warn0, wout, row, out, write_out
         )
@@ -502,6 +520,10 @@ class MujocoPlant:
         self._spin_dofs = self._itab[:, ty.I_SPIN_DOF].copy()
         self._steps = 0
         self._python_args, self._run_args = self._loop_arguments()
+        # the step loop with its fixed arguments checked once (jit.trusted); step() checks
+        # the one that changes, out
+        fixed = self._run_args
+        self._run_fn = jit.trusted(_run, 1, *fixed, self._empty_out, False) if fixed else None
         self.reset(Pose2D(), 0.0)
 
     def _loop_arguments(self) -> tuple[tuple, tuple]:
@@ -682,10 +704,12 @@ class MujocoPlant:
                 "out",
                 f"must have shape ({n_steps}, {len(self._signal_names)}), got {out.shape}",
             )
+        if write and not (type(out) is np.ndarray and out.dtype == np.float64):
+            raise InputError("plant", "out", f"must be a float64 numpy array, got {out!r:.60}")
         t0 = self.time_s
         target = out if write else self._empty_out
         if self.compiled_loop:
-            done, status = _run(int(n_steps), *self._run_args, target, write)
+            done, status = self._run_fn(int(n_steps), *self._run_args, target, write)
         else:
             tables, views = self._python_args
             done, status = _run_python(

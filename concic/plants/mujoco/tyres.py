@@ -184,7 +184,7 @@ def wheel_force(
     return fx, fy, f_roll, beta
 
 
-@kernel
+@kernel(aot="f8[::1], f8[::1], f8[::1], f8[::1], f8[::1], f8[:, ::1], f8[::1], f8[:, ::1]")
 def wheel_forces(v_h, v_l, spin, load, torque, ftab, s, out):
     """``wheel_force`` over arrays of wheels; out[:, :4] = F_x, F_y, F_R, beta."""
     for i in range(v_h.shape[0]):
