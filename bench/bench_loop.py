@@ -26,9 +26,11 @@
   Goal >= 30.
 * ``fixed_cost_s`` (absolute, not a ratio): wall time of a fresh interpreter
   importing concic and running the 0.1 s circle scenario with nothing written,
-  caches warm, once on the kinematic plant and once on MuJoCo (each the min of
-  three processes after a warm-up), also with OPENBLAS_NUM_THREADS=1 as
-  ``concic run`` sets it. Goal <= 0.8 s each.
+  caches warm (bytecode, the OS's file cache), once on the kinematic plant and
+  once on MuJoCo (each the min of ROUNDS processes after a warm-up), also with
+  OPENBLAS_NUM_THREADS=1 as ``concic run`` sets it. Goal <= 0.8 s each. The
+  same runs on numba's JIT (``CONCIC_JIT=1``: its disk cache warm, as without an
+  ahead-of-time build) are the baseline, measured in the same run.
 
 Each ratio is the median of paired rounds (both sides timed back to back).
 """
@@ -342,9 +344,14 @@ def per_step_vs_pythonrobotics() -> dict:
     }
 
 
-def _fresh_run_s(plant: str, env: dict | None = None) -> float:
+def _fresh_run_s(plant: str, **env_set: str) -> float:
     """Min wall time of ROUNDS fresh interpreters running the 0.1 s circle on ``plant``
-    (imports, scenario load, model build, cached kernels, first steps), after one warm-up."""
+    (imports, scenario load, model build, prebuilt or cached kernels, first steps), after one
+    warm-up."""
+    env = {**os.environ, **env_set}
+    # a user's Python writes bytecode on the first import; a shell that forbids it would make
+    # every process compile concic's sources again, which no warm install does
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
     code = (
         "from concic.run.runner import run_scenario;"
         "from concic.core.resources import scenarios_dir;"
@@ -363,12 +370,17 @@ def fixed_cost_s() -> dict:
     # `concic run` sets OPENBLAS_NUM_THREADS=1 (concic.cli.main); a Python caller of
     # run_scenario keeps OpenBLAS's threads, which make the LQR designs' small LAPACK calls
     # several times slower on a busy machine: both are reported
-    one_thread = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
+    from concic.core import jit
+    from concic.core.aot_build import KERNEL_MODULES
+
     return {
+        "prebuilt": all(jit.prebuilt(m) for m in KERNEL_MODULES),
         "kinematic_s": _fresh_run_s("kinematic"),
         "mujoco_s": _fresh_run_s("mujoco"),
-        "kinematic_one_blas_thread_s": _fresh_run_s("kinematic", one_thread),
-        "mujoco_one_blas_thread_s": _fresh_run_s("mujoco", one_thread),
+        "kinematic_one_blas_thread_s": _fresh_run_s("kinematic", OPENBLAS_NUM_THREADS="1"),
+        "mujoco_one_blas_thread_s": _fresh_run_s("mujoco", OPENBLAS_NUM_THREADS="1"),
+        "kinematic_jit_s": _fresh_run_s("kinematic", CONCIC_JIT="1"),
+        "mujoco_jit_s": _fresh_run_s("mujoco", CONCIC_JIT="1"),
         "goal_s": 0.8,
     }
 
