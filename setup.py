@@ -29,7 +29,7 @@ class BuildKernels(build_ext):
         # the package as it installs (package-dir mapping: models/ is concic.models, and so on),
         # which build_py lays out
         self.run_command("build_py")
-        laid_out = self.get_finalized_command("build_py").build_lib
+        laid_out = os.path.abspath(self.get_finalized_command("build_py").build_lib)
         env = {
             **os.environ,
             "CONCIC_JIT": "1",  # the kernel modules import as numba dispatchers, to be exported

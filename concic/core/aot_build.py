@@ -98,7 +98,12 @@ def main(argv: list[str]) -> int:
         if not stale:
             print("kernels built ahead of time: up to date")
             return 0
-        print(f"kernels built ahead of time: rebuilding ({', '.join(stale)} changed)")
+        try:
+            importlib.import_module(AOT_MODULE)
+            why = f"{', '.join(stale)} changed since the build"
+        except ImportError:
+            why = "not built yet"
+        print(f"kernels built ahead of time: building ({why})")
         env = {**os.environ, "CONCIC_JIT": "1"}
         command = [sys.executable, "-m", "concic.core.aot_build", str(out)]
         return subprocess.run(command, env=env, check=False).returncode
