@@ -26,30 +26,42 @@ class BuildKernels(build_ext):
     def build_extension(self, ext: Extension) -> None:
         target = Path(self.get_ext_fullpath(ext.name))
         target.parent.mkdir(parents=True, exist_ok=True)
-        # the package as it installs (package-dir mapping: models/ is concic.models, and so on),
-        # which build_py lays out
-        self.run_command("build_py")
-        laid_out = os.path.abspath(self.get_finalized_command("build_py").build_lib)
+        with tempfile.TemporaryDirectory() as laid_out, tempfile.TemporaryDirectory() as out:
+            self._lay_out(Path(laid_out))
+            self._build_into(Path(laid_out), Path(out), target)
+
+    def _lay_out(self, root: Path) -> None:
+        """The package as it installs (the package-dir mapping: models/ is concic.models, and
+        so on), from the source tree: an editable build's build_py copies no modules."""
+        mapping = self.distribution.package_dir or {}
+        for package in sorted(mapping, key=lambda name: name.count(".")):
+            shutil.copytree(
+                Path(mapping[package]),
+                root.joinpath(*package.split(".")),
+                dirs_exist_ok=True,
+                ignore=shutil.ignore_patterns("__pycache__", "*.so", "*.pyd"),
+            )
+
+    def _build_into(self, laid_out: Path, out: Path, target: Path) -> None:
         env = {
             **os.environ,
             "CONCIC_JIT": "1",  # the kernel modules import as numba dispatchers, to be exported
-            "PYTHONPATH": os.pathsep.join([laid_out, os.environ.get("PYTHONPATH", "")]),
+            "PYTHONPATH": os.pathsep.join([str(laid_out), os.environ.get("PYTHONPATH", "")]),
             "NUMBA_CACHE_DIR": "",  # nothing from an earlier build's JIT cache
         }
         env.pop("NUMBA_DISABLE_JIT", None)
-        with tempfile.TemporaryDirectory() as out:
-            done = subprocess.run(
-                [sys.executable, "-m", "concic.core.aot_build", out],
-                cwd=out,  # not the source tree, whose concic/ is not the laid-out package
-                env=env,
-                capture_output=True,
-                text=True,
-                check=False,
-            )
-            if done.returncode != 0:
-                raise CompileError(f"building the kernels ahead of time failed:\n{done.stderr}")
-            (built,) = Path(out).glob("_kernels_aot.*")
-            shutil.copyfile(built, target)
+        done = subprocess.run(
+            [sys.executable, "-m", "concic.core.aot_build", str(out)],
+            cwd=out,  # not the source tree, whose concic/ is not the laid-out package
+            env=env,
+            capture_output=True,
+            text=True,
+            check=False,
+        )
+        if done.returncode != 0:
+            raise CompileError(f"building the kernels ahead of time failed:\n{done.stderr}")
+        (built,) = out.glob("_kernels_aot.*")
+        shutil.copyfile(built, target)
 
 
 setup(

@@ -341,6 +341,10 @@ def per_step_vs_pythonrobotics() -> dict:
         "goal": 30.0,
         "concic_us_per_step": 1e6 * min(ours),
         "pythonrobotics_us_per_step": 1e6 * min(theirs),
+        # the runner's own loop (shipped LQR, sensor, buffers, the plant's speed loop): the
+        # closed loop a user runs, in simulated time per wall time
+        "x_real_time": scenario.simulation.control_dt_s / min(ours),
+        "x_real_time_median": scenario.simulation.control_dt_s / statistics.median(ours),
     }
 
 
