@@ -14,18 +14,36 @@ own times.
 
 Robustness, each a property of this module:
 
-- A worker that dies loses only the tasks it had in flight; the scheduler
-  re-runs them on another worker (up to its ``allowed-failures``, then the
-  task's outcome is ``error``). At most two tasks per worker thread are
-  submitted at a time, so a kill loses little and the rest waits client-side.
+Short tasks travel in chunks (``concic.run.chunking``): one Dask task runs several
+consecutive tasks one after another on its worker and returns their outcomes
+together, so Dask's cost per task (~2.5 ms of scheduling and result transfer, a
+large share of a 40 ms run) is paid per chunk. Each task in a chunk is still
+timed, limited and isolated on its own (``call_chunk``): its wall time is its
+own, an exception or a timeout is its outcome only, and the next task of the
+chunk runs. Ordering: tasks are submitted in the order given (a chunk is a run
+of consecutive tasks); outcomes arrive in completion order, a chunk's in its
+order; a task re-run after a failure of its whole chunk reports later.
+
+Robustness, each a property of this module:
+
+- A worker that dies loses only the chunks it had in flight; the scheduler
+  re-runs them on another worker (up to its ``allowed-failures``). A chunk that
+  still fails (a task in it kills its worker each time) is split: each of its
+  tasks is submitted again alone, so only the culprit's outcome is ``error``.
+  At most two chunks per worker thread are submitted at a time, so a kill loses
+  little and the rest waits client-side.
 - ``time_limit_s``: a task that runs longer gets a ``timeout`` outcome. Inside
   the worker a timer raises ``RunTimeout`` in the task's thread (between two
-  Python bytecodes, so a pure-Python hang stops too); a task stuck in native
-  code past twice the limit (+30 s) is given up on and its worker restarted.
+  Python bytecodes, so a pure-Python hang stops too); a chunk stuck in native
+  code past its tasks' limits (+ one limit per task queued before it, + one
+  more, + 30 s) is given up on, its worker restarted, and its tasks submitted
+  again alone (a single task: its outcome is ``timeout``).
 - Ctrl-C: the workers ignore SIGINT (no traceback of theirs reaches the
   terminal); the client interrupts the tasks in flight (each sees a
-  KeyboardInterrupt, as a run under Ctrl-C does), collects what they return
-  for a few seconds, cancels the rest and raises KeyboardInterrupt.
+  KeyboardInterrupt, as a run under Ctrl-C does, and its chunk stops there),
+  collects what they return for a few seconds, cancels the rest and raises
+  KeyboardInterrupt. Tasks of a chunk that never started get no outcome, as
+  tasks still queued do not.
 """
 
 from __future__ import annotations
@@ -41,11 +59,13 @@ import threading
 import time
 import traceback
 import warnings
+from collections import deque
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
 
 from concic.core.errors import InputError
+from concic.run.chunking import Chunking
 
 OUTCOMES = ("ok", "timeout", "error", "interrupted")
 INTERRUPT_GRACE_S = 5.0
@@ -139,6 +159,21 @@ def call_with_limit(fn: Callable[..., Any], args: tuple, time_limit_s: float | N
     return status, value, time.perf_counter() - t0, worker, detail
 
 
+def call_chunk(calls: list[tuple[Callable[..., Any], tuple]], time_limit_s: float | None) -> list:
+    """Run the calls one after another here, each with ``call_with_limit`` (its own time,
+    limit and failure); their results in order. An interrupted call ends the chunk: the
+    calls after it are not started (the client is stopping)."""
+    results = []
+    try:
+        for fn, args in calls:
+            results.append(call_with_limit(fn, args, time_limit_s))
+            if results[-1][0] == "interrupted":
+                break
+    except KeyboardInterrupt:  # Ctrl-C landed between two calls: stop all the same
+        pass
+    return results
+
+
 def interrupt_running() -> int:
     """In a worker: a KeyboardInterrupt in every thread running a task; how many."""
     with _RUNNING_LOCK:
@@ -198,6 +233,7 @@ class Executor:
         label: str = "runs",
         warm_up: Task | None = None,
         in_process: bool = False,
+        chunking: Chunking | None = None,
     ) -> None:
         if workers is not None and (isinstance(workers, bool) or workers < 1):
             raise InputError("workers", "workers", f"must be an integer >= 1, got {workers!r}")
@@ -212,6 +248,7 @@ class Executor:
         self.label = label
         self.warm_up = warm_up
         self.in_process = in_process
+        self.chunking = chunking if chunking is not None else Chunking()
         if in_process and (workers not in (None, 1) or scheduler is not None):
             raise InputError("workers", "workers", "in_process runs in this one process")
         self.client: Any = None
@@ -297,36 +334,63 @@ class Executor:
         tasks returned."""
         if self.in_process:
             return self._run_here(list(tasks), on_outcome)
-        pending = list(tasks)[::-1]  # pop() from the end keeps submission order
+        # (task, alone): a task re-submitted after its chunk failed as a whole goes alone
+        pending: deque[tuple[Task, bool]] = deque((t, False) for t in tasks)
         total = len(pending)
         counts = dict.fromkeys(OUTCOMES, 0)
-        started: dict[Any, tuple[Task, float]] = {}
+        started: dict[Any, tuple[tuple[Task, ...], float]] = {}
         bar = self._bar = _ProgressLine(total, self.progress, self.label)
+        walls = [0.0, 0]  # sum and count of the finished tasks' wall times: chunk sizes
+
+        def next_chunk() -> tuple[Task, ...]:
+            task, alone = pending.popleft()
+            if alone:
+                return (task,)
+            mean = walls[0] / walls[1] if walls[1] else None
+            n = self.chunking.size(len(pending) + 1, self.threads(), mean)
+            chunk = [task]
+            while len(chunk) < n and pending and not pending[0][1]:
+                chunk.append(pending.popleft()[0])
+            return tuple(chunk)
 
         def top_up() -> None:
             room = 2 * self.threads() - len(started)
             while pending and room > 0:
-                task = pending.pop()
-                fut = self.client.submit(
-                    call_with_limit, task.fn, task.args, self.time_limit_s, key=task.key, pure=False
-                )
-                started[fut] = (task, time.monotonic())
+                chunk = next_chunk()
+                # a chunk is named by its first task, so the dashboard shows where it is
+                key = chunk[0].key if len(chunk) == 1 else f"{chunk[0].key}+{len(chunk) - 1}"
+                calls = [(t.fn, t.args) for t in chunk]
+                fut = self.client.submit(call_chunk, calls, self.time_limit_s, key=key, pure=False)
+                started[fut] = (chunk, time.monotonic())
                 room -= 1
 
-        def finish(fut: Any) -> None:
-            task, _ = started.pop(fut)
-            outcome = self._outcome(task, fut)
+        def report(outcome: Outcome) -> None:
             counts[outcome.status] += 1
+            if outcome.status in ("ok", "timeout"):
+                walls[0] += outcome.wall_time_s
+                walls[1] += 1
             if on_outcome(outcome) or outcome.status != "ok":
                 bar.failed += 1
             bar.update(counts)
+
+        def finish(fut: Any) -> None:
+            chunk, _ = started.pop(fut)
+            outcomes = self._outcomes(chunk, fut)
+            if outcomes is None:  # the chunk failed as a whole: each task again, alone
+                pending.extendleft((t, True) for t in reversed(chunk))
+                return
+            for outcome in outcomes:
+                report(outcome)
+            # not started because the chunk was interrupted: back in the queue (dropped, as
+            # the queue is, when the interrupt is the client's Ctrl-C)
+            pending.extendleft((t, False) for t in reversed(chunk[len(outcomes) :]))
 
         try:
             top_up()
             while started:
                 for fut in _next_batch(list(started), timeout_s=1.0):
                     finish(fut)
-                self._give_up_on_hung(started, on_outcome, counts)
+                self._give_up_on_hung(started, pending, report)
                 top_up()
                 bar.update(counts)
         except KeyboardInterrupt:
@@ -352,40 +416,54 @@ class Executor:
         bar.close(counts)
         return counts
 
-    def _outcome(self, task: Task, fut: Any) -> Outcome:
+    def _outcomes(self, chunk: tuple[Task, ...], fut: Any) -> list[Outcome] | None:
+        """The chunk's outcomes, in its order; None when it failed as a whole and has more
+        than one task (which of them was to blame is found by running each alone)."""
         from distributed import KilledWorker
 
         try:
-            status, value, wall, worker, detail = fut.result()
+            results = fut.result()
         except KilledWorker:
+            if len(chunk) > 1:
+                return None
             msg = "its worker died each time it ran it (killed, out of memory or a crash)"
-            return Outcome(task.key, "error", msg, 0.0)
+            return [Outcome(chunk[0].key, "error", msg, 0.0)]
         except Exception as err:  # the task never ran: cancelled or not deserializable
+            if len(chunk) > 1:
+                return None
             first = (str(err).splitlines() or [""])[0]
-            return Outcome(task.key, "error", f"{type(err).__name__}: {first}", 0.0)
-        return Outcome(task.key, status, value, wall, worker, detail)
+            return [Outcome(chunk[0].key, "error", f"{type(err).__name__}: {first}", 0.0)]
+        return [Outcome(t.key, *r) for t, r in zip(chunk, results, strict=False)]
 
-    def _give_up_on_hung(self, started: dict, on_outcome: Callable, counts: dict) -> None:
-        """A task past twice its limit (+30 s) is stuck in native code: report it, restart
-        the worker holding it so its thread is freed."""
+    def _give_up_on_hung(self, started: dict, pending: deque, report: Callable) -> None:
+        """A chunk past its budget is stuck in native code: restart the worker holding it so
+        its thread is freed; a single task's outcome is ``timeout``, a chunk's tasks go
+        again, alone. The budget, from submission: the limit of each of its tasks, of each
+        task of the largest chunk it may have queued behind, one more, and 30 s."""
         if self.time_limit_s is None:
             return
         now = time.monotonic()
-        hung = [f for f, (_, t0) in started.items() if now - t0 > 2 * self.time_limit_s + 30.0]
+        ahead = max((len(chunk) for chunk, _ in started.values()), default=0)
+        hung = [
+            f
+            for f, (chunk, t0) in started.items()
+            if now - t0 > (len(chunk) + ahead + 1) * self.time_limit_s + 30.0
+        ]
         if not hung:
             return
         processing = self.client.processing()
         for fut in hung:
-            task, t0 = started.pop(fut)
+            chunk, t0 = started.pop(fut)
             holders = [w for w, keys in processing.items() if fut.key in keys]
             fut.cancel()
             if holders:
                 with contextlib.suppress(Exception):
                     self.client.restart_workers(holders, raise_for_error=False)
+            if len(chunk) > 1:
+                pending.extendleft((t, True) for t in reversed(chunk))
+                continue
             msg = f"exceeded the wall-time limit of {self.time_limit_s:g} s and did not stop"
-            counts["timeout"] += 1
-            on_outcome(Outcome(task.key, "timeout", msg, now - t0, ",".join(holders)))
-            self._bar.failed += 1
+            report(Outcome(chunk[0].key, "timeout", msg, now - t0, ",".join(holders)))
 
     def _interrupt(self, started: dict, finish: Callable) -> None:
         """Ctrl-C: interrupt the tasks in flight, keep what they return, cancel the rest."""
