@@ -129,3 +129,26 @@ class HangingController:
         while observation.time_s >= self.hang_at_s - 1e-9:
             time.sleep(0.01)
         return SteerCommand(speed_mps=observation.speed_ref_mps)
+
+
+# --- tasks for the executor's chunk tests (importable by a worker, as this module is) -----
+
+
+def square(x: float) -> float:
+    return x * x
+
+
+def raises() -> None:
+    raise ValueError("bad value in a task")
+
+
+def spins() -> None:
+    while True:
+        pass
+
+
+def kills_its_worker() -> None:
+    """A crash no exception handler sees: the worker process is gone."""
+    import os
+
+    os._exit(3)

@@ -19,6 +19,7 @@ from typing import Any
 
 from concic.core.errors import InputError
 from concic.run import results_table
+from concic.run.chunking import Chunking
 from concic.run.executor import Executor, Outcome, Task
 from concic.run.sweep import RunSpec, Sweep, expand, load_sweep
 
@@ -111,12 +112,15 @@ def run_sweep(
     progress: bool = False,
     on_start: Callable[[Executor], None] | None = None,
     on_row: Callable[[dict[str, Any], Executor], None] | None = None,
+    chunking: Chunking | None = None,
 ) -> dict[str, Any]:
     """Run the sweep's missing runs; the counts ``runs_total``, ``runs_done``,
     ``runs_skipped``, ``runs_failed`` and ``results`` (the table's path).
 
     ``on_start(executor)`` (the dashboard is up) and ``on_row(row, executor)`` are hooks
-    for the CLI and tests. The local cluster's workers are spawned processes: a script that
+    for the CLI and tests. ``chunking`` sets how many runs one Dask task carries (default:
+    adaptive, see ``concic.run.chunking``); it changes no row but the wall times and
+    workers. The local cluster's workers are spawned processes: a script that
     calls this must do so under ``if __name__ == "__main__":`` (a notebook need not).
     Ctrl-C raises KeyboardInterrupt once the finished rows are written (rerunning resumes).
     """
@@ -135,6 +139,7 @@ def run_sweep(
         progress=progress,
         label="runs",
         warm_up=Task("warm-up", run_one, (_short(runs[0]), None)) if runs else None,
+        chunking=chunking,
     )
     out.mkdir(parents=True, exist_ok=True)
     (out / "sweep.json").write_text(json.dumps(description, indent=2, default=str) + "\n")
