@@ -134,7 +134,13 @@ class HangingController:
 # --- tasks for the executor's chunk tests (importable by a worker, as this module is) -----
 
 
-def square(x: float) -> float:
+def square(x: float, log_dir: str | None = None) -> float:
+    """x squared; with ``log_dir``, a file there per call, so a test can count the calls."""
+    if log_dir is not None:
+        import uuid
+        from pathlib import Path
+
+        (Path(log_dir) / f"{x:g}-{uuid.uuid4().hex}").touch()
     return x * x
 
 
@@ -148,7 +154,10 @@ def spins() -> None:
 
 
 def kills_its_worker() -> None:
-    """A crash no exception handler sees: the worker process is gone."""
+    """A crash no exception handler sees: the worker process is gone (after half a second,
+    so the worker has told the scheduler about the tasks it finished before)."""
     import os
+    import time
 
+    time.sleep(0.5)
     os._exit(3)

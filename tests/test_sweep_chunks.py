@@ -58,33 +58,45 @@ def test_bad_chunking_is_refused() -> None:
 # --- the executor on a local cluster ---------------------------------------------------------
 
 
-def test_a_failing_task_does_not_take_its_chunk_mates_down() -> None:
-    """Three tasks per chunk on two workers, each chunk holding a task that raises, one that
+def test_a_failing_task_does_not_take_its_chunk_mates_down(tmp_path: Path) -> None:
+    """Three tasks per chunk on two workers, a chunk holding a task that raises, one that
     hangs past the time limit, one that kills its worker: every task has exactly one
-    outcome, its own (the squares are exact), whatever happened to its chunk-mates."""
+    outcome, its own (the squares are exact), whatever happened to its chunk-mates, and
+    the chunk-mates of the raising and the hanging task ran once, in their chunk. The killer
+    goes last, with no retries: its chunk fails at the first death and is split, and the
+    killer alone fails at its next; its chunk-mates, run alone, are not taken down with it
+    (a task queued behind a killer on its worker would be: the split-off tasks go one at a
+    time)."""
+    import dask
+    import distributed  # noqa: F401  (its config defaults first: the set below adds to them)
     from _standin import kills_its_worker, raises, spins, square
 
     from concic.run.executor import Executor, Task
 
+    log = str(tmp_path)
     tasks = [
-        Task("sq1", square, (1.5,)),
+        Task("sq1", square, (1.5, log)),
         Task("raises", raises),
-        Task("sq2", square, (2.5,)),
+        Task("sq2", square, (2.5, log)),
         Task("spins", spins),
-        Task("sq3", square, (3.5,)),
-        Task("sq4", square, (4.5,)),
-        Task("sq5", square, (5.5,)),
+        Task("sq3", square, (3.5, log)),
+        Task("sq4", square, (4.5, log)),
+    ]
+    killer = [
+        Task("sq5", square, (5.5, log)),
         Task("dies", kills_its_worker),
-        Task("sq6", square, (6.5,)),
+        Task("sq6", square, (6.5, log)),
     ]
     seen: list = []
     ex = Executor(2, time_limit_s=1.0, progress=False, chunking=Chunking(runs=3))
-    with ex:
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0}), ex:
         counts = ex.run(tasks, lambda o: seen.append(o) and None)
+        assert counts == {"ok": 4, "timeout": 1, "error": 1, "interrupted": 0}
+        counts = ex.run(killer, lambda o: seen.append(o) and None)
+        assert counts == {"ok": 2, "timeout": 0, "error": 1, "interrupted": 0}
     got = {o.key: o for o in seen}
-    assert sorted(o.key for o in seen) == sorted(t.key for t in tasks)  # once each
-    assert counts == {"ok": 6, "timeout": 1, "error": 2, "interrupted": 0}
-    for task in tasks:
+    assert sorted(o.key for o in seen) == sorted(t.key for t in tasks + killer)  # once each
+    for task in tasks + killer:
         if task.key.startswith("sq"):
             assert got[task.key].status == "ok"
             assert got[task.key].value == task.args[0] ** 2
@@ -94,6 +106,10 @@ def test_a_failing_task_does_not_take_its_chunk_mates_down() -> None:
     assert got["dies"].status == "error" and "worker died" in got["dies"].value
     # a chunk-mate's wall time is its own, not its chunk's (spins took >= 1 s next to them)
     assert all(got[k].wall_time_s < 0.5 for k in ("sq3", "sq4"))
+    calls = [p.name.split("-")[0] for p in tmp_path.iterdir()]
+    assert [calls.count(x) for x in ("1.5", "2.5", "3.5", "4.5")] == [1, 1, 1, 1]
+    # sq5 ran in the chunk before the killer took it down, then alone; sq6 only alone
+    assert [calls.count(x) for x in ("5.5", "6.5")] == [2, 1]
 
 
 def test_one_worker_reports_outcomes_in_submission_order() -> None:

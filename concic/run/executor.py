@@ -29,7 +29,9 @@ Robustness, each a property of this module:
 - A worker that dies loses only the chunks it had in flight; the scheduler
   re-runs them on another worker (up to its ``allowed-failures``). A chunk that
   still fails (a task in it kills its worker each time) is split: each of its
-  tasks is submitted again alone, so only the culprit's outcome is ``error``.
+  tasks is submitted again alone and isolated (once the tasks in flight have
+  finished, with nothing else in flight beside it, so no other task is queued
+  on the worker it may kill), and only the culprit's outcome is ``error``.
   At most two chunks per worker thread are submitted at a time, so a kill loses
   little and the rest waits client-side.
 - ``time_limit_s``: a task that runs longer gets a ``timeout`` outcome. Inside
@@ -68,6 +70,9 @@ from concic.core.errors import InputError
 from concic.run.chunking import Chunking
 
 OUTCOMES = ("ok", "timeout", "error", "interrupted")
+# how a queued task may be submitted: in a chunk; alone (its chunk failed as a whole);
+# alone with nothing else in flight (its chunk's worker died: it may be the killer)
+CHUNKED, ALONE, ISOLATED = 0, 1, 2
 INTERRUPT_GRACE_S = 5.0
 
 
@@ -334,8 +339,9 @@ class Executor:
         tasks returned."""
         if self.in_process:
             return self._run_here(list(tasks), on_outcome)
-        # (task, alone): a task re-submitted after its chunk failed as a whole goes alone
-        pending: deque[tuple[Task, bool]] = deque((t, False) for t in tasks)
+        # (task, how): CHUNKED, or ALONE / ISOLATED after its chunk failed as a whole
+        pending: deque[tuple[Task, int]] = deque((t, CHUNKED) for t in tasks)
+        isolated: set[Any] = set()  # the futures of isolated tasks in flight
         total = len(pending)
         counts = dict.fromkeys(OUTCOMES, 0)
         started: dict[Any, tuple[tuple[Task, ...], float]] = {}
@@ -343,25 +349,30 @@ class Executor:
         walls = [0.0, 0]  # sum and count of the finished tasks' wall times: chunk sizes
 
         def next_chunk() -> tuple[Task, ...]:
-            task, alone = pending.popleft()
-            if alone:
+            task, how = pending.popleft()
+            if how != CHUNKED:
                 return (task,)
             mean = walls[0] / walls[1] if walls[1] else None
             n = self.chunking.size(len(pending) + 1, self.threads(), mean)
             chunk = [task]
-            while len(chunk) < n and pending and not pending[0][1]:
+            while len(chunk) < n and pending and pending[0][1] == CHUNKED:
                 chunk.append(pending.popleft()[0])
             return tuple(chunk)
 
         def top_up() -> None:
             room = 2 * self.threads() - len(started)
-            while pending and room > 0:
+            while pending and room > 0 and not isolated:
+                if pending[0][1] == ISOLATED and started:
+                    break  # it may kill its worker: nothing else in flight beside it
+                how = pending[0][1]
                 chunk = next_chunk()
                 # a chunk is named by its first task, so the dashboard shows where it is
                 key = chunk[0].key if len(chunk) == 1 else f"{chunk[0].key}+{len(chunk) - 1}"
                 calls = [(t.fn, t.args) for t in chunk]
                 fut = self.client.submit(call_chunk, calls, self.time_limit_s, key=key, pure=False)
                 started[fut] = (chunk, time.monotonic())
+                if how == ISOLATED:
+                    isolated.add(fut)
                 room -= 1
 
         def report(outcome: Outcome) -> None:
@@ -375,15 +386,20 @@ class Executor:
 
         def finish(fut: Any) -> None:
             chunk, _ = started.pop(fut)
-            outcomes = self._outcomes(chunk, fut)
+            isolated.discard(fut)
+            outcomes, cause = self._outcomes(chunk, fut)
+            # the result is here: free it on the worker now, not when this Future is
+            # collected (a reference may outlive this call), so a worker that dies later
+            # does not make the scheduler compute a finished chunk again
+            fut.release()
             if outcomes is None:  # the chunk failed as a whole: each task again, alone
-                pending.extendleft((t, True) for t in reversed(chunk))
+                pending.extendleft((t, cause) for t in reversed(chunk))
                 return
             for outcome in outcomes:
                 report(outcome)
             # not started because the chunk was interrupted: back in the queue (dropped, as
             # the queue is, when the interrupt is the client's Ctrl-C)
-            pending.extendleft((t, False) for t in reversed(chunk[len(outcomes) :]))
+            pending.extendleft((t, CHUNKED) for t in reversed(chunk[len(outcomes) :]))
 
         try:
             top_up()
@@ -391,6 +407,7 @@ class Executor:
                 for fut in _next_batch(list(started), timeout_s=1.0):
                     finish(fut)
                 self._give_up_on_hung(started, pending, report)
+                isolated.intersection_update(started)
                 top_up()
                 bar.update(counts)
         except KeyboardInterrupt:
@@ -416,24 +433,25 @@ class Executor:
         bar.close(counts)
         return counts
 
-    def _outcomes(self, chunk: tuple[Task, ...], fut: Any) -> list[Outcome] | None:
+    def _outcomes(self, chunk: tuple[Task, ...], fut: Any) -> tuple[list[Outcome] | None, int]:
         """The chunk's outcomes, in its order; None when it failed as a whole and has more
-        than one task (which of them was to blame is found by running each alone)."""
+        than one task (which of them was to blame is found by running each alone), with how
+        to run them: ISOLATED when a task of it may kill its worker, else ALONE."""
         from distributed import KilledWorker
 
         try:
             results = fut.result()
         except KilledWorker:
             if len(chunk) > 1:
-                return None
+                return None, ISOLATED
             msg = "its worker died each time it ran it (killed, out of memory or a crash)"
-            return [Outcome(chunk[0].key, "error", msg, 0.0)]
+            return [Outcome(chunk[0].key, "error", msg, 0.0)], CHUNKED
         except Exception as err:  # the task never ran: cancelled or not deserializable
             if len(chunk) > 1:
-                return None
+                return None, ALONE
             first = (str(err).splitlines() or [""])[0]
-            return [Outcome(chunk[0].key, "error", f"{type(err).__name__}: {first}", 0.0)]
-        return [Outcome(t.key, *r) for t, r in zip(chunk, results, strict=False)]
+            return [Outcome(chunk[0].key, "error", f"{type(err).__name__}: {first}", 0.0)], CHUNKED
+        return [Outcome(t.key, *r) for t, r in zip(chunk, results, strict=False)], CHUNKED
 
     def _give_up_on_hung(self, started: dict, pending: deque, report: Callable) -> None:
         """A chunk past its budget is stuck in native code: restart the worker holding it so
@@ -460,7 +478,7 @@ class Executor:
                 with contextlib.suppress(Exception):
                     self.client.restart_workers(holders, raise_for_error=False)
             if len(chunk) > 1:
-                pending.extendleft((t, True) for t in reversed(chunk))
+                pending.extendleft((t, ALONE) for t in reversed(chunk))
                 continue
             msg = f"exceeded the wall-time limit of {self.time_limit_s:g} s and did not stop"
             report(Outcome(chunk[0].key, "timeout", msg, now - t0, ",".join(holders)))
