@@ -30,7 +30,7 @@ class Chunking:
     """The executor's chunk sizes: ``target_s`` of expected run time per chunk, at most
     ``max_runs`` runs; ``runs`` fixes the size instead (``runs = 1``: no chunking)."""
 
-    target_s: float = 0.25
+    target_s: float = 0.5
     max_runs: int = 64
     runs: int | None = None
 

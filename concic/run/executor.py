@@ -298,6 +298,7 @@ class Executor:
         if self.warm_up is not None:
             # one-time costs of a process (compiled kernels, caches) out of the first run's time
             self.client.run(call_with_limit, self.warm_up.fn, self.warm_up.args, None)
+        self.threads()  # asked now: the first submission need not wait on the scheduler
 
     def close(self) -> None:
         # a worker torn down mid-task logs its complaint: nobody is listening any more

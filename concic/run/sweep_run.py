@@ -2,7 +2,8 @@
 
 ``run_sweep(sweep_file, out_dir)`` validates every run first (a bad sweep
 writes nothing), skips runs whose scenario hash is already in the table, and
-appends a row as each run finishes: the swept values, status and reason, seed,
+appends a row as each run finishes (short runs go to the workers in chunks, see
+``concic.run.chunking``: a chunk's rows arrive together): the swept values, status and reason, seed,
 wall time, worker, the metrics (null unless the run completed or left the path)
 and the hash. A run that diverges, raises, times out or loses its worker is a
 row, never a halted sweep. ``DIR/sweep.json`` describes the sweep for
