@@ -6,8 +6,9 @@ on the nonlinear2 plant, 4 s simulated, 40 initial offsets):
 * ``speedup_2_vs_1``: elapsed time with 1 worker over elapsed time with 2 workers, each
   from the moment the (warmed-up) cluster is ready to the last row written. Goal >= 1.8.
 * ``overhead``: with 1 worker, elapsed time over the sum of the runs' own wall times
-  (measured inside the worker around the run), minus 1: what submitting, collecting and
-  appending rows to the Parquet table add. Goal <= 0.05.
+  (measured inside the worker around the run, each run on its own also when the executor
+  sends several in one Dask task), minus 1: what submitting, collecting and appending rows
+  to the Parquet table add. Goal <= 0.05.
 * ``utilization_2_workers``: with 2 workers, the sum of the runs' own wall times over
   2 x elapsed: how busy the executor keeps both workers. Unlike the speed-up it does not
   depend on how much CPU the machine has to spare for a second worker (on a shared
