@@ -2,7 +2,8 @@
 
 ``run_sweep(sweep_file, out_dir)`` validates every run first (a bad sweep
 writes nothing), skips runs whose scenario hash is already in the table, and
-appends a row as each run finishes: the swept values, status and reason, seed,
+appends a row as each run finishes (short runs go to the workers in chunks, see
+``concic.run.chunking``: a chunk's rows arrive together): the swept values, status and reason, seed,
 wall time, worker, the metrics (null unless the run completed or left the path)
 and the hash. A run that diverges, raises, times out or loses its worker is a
 row, never a halted sweep. ``DIR/sweep.json`` describes the sweep for
@@ -19,6 +20,7 @@ from typing import Any
 
 from concic.core.errors import InputError
 from concic.run import results_table
+from concic.run.chunking import Chunking
 from concic.run.executor import Executor, Outcome, Task
 from concic.run.sweep import RunSpec, Sweep, expand, load_sweep
 
@@ -111,12 +113,15 @@ def run_sweep(
     progress: bool = False,
     on_start: Callable[[Executor], None] | None = None,
     on_row: Callable[[dict[str, Any], Executor], None] | None = None,
+    chunking: Chunking | None = None,
 ) -> dict[str, Any]:
     """Run the sweep's missing runs; the counts ``runs_total``, ``runs_done``,
     ``runs_skipped``, ``runs_failed`` and ``results`` (the table's path).
 
     ``on_start(executor)`` (the dashboard is up) and ``on_row(row, executor)`` are hooks
-    for the CLI and tests. The local cluster's workers are spawned processes: a script that
+    for the CLI and tests. ``chunking`` sets how many runs one Dask task carries (default:
+    adaptive, see ``concic.run.chunking``); it changes no row but the wall times and
+    workers. The local cluster's workers are spawned processes: a script that
     calls this must do so under ``if __name__ == "__main__":`` (a notebook need not).
     Ctrl-C raises KeyboardInterrupt once the finished rows are written (rerunning resumes).
     """
@@ -135,6 +140,7 @@ def run_sweep(
         progress=progress,
         label="runs",
         warm_up=Task("warm-up", run_one, (_short(runs[0]), None)) if runs else None,
+        chunking=chunking,
     )
     out.mkdir(parents=True, exist_ok=True)
     (out / "sweep.json").write_text(json.dumps(description, indent=2, default=str) + "\n")
