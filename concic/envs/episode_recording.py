@@ -71,8 +71,8 @@ class EpisodeRecorder:
     def start(self, scenario: Scenario, loop: Any, run: Any) -> Path:
         """Begin recording the episode of ``loop`` and ``run`` (the ``build_loop`` pair of
         ``scenario``, whose seed is the episode's), reset and possibly stepped already:
-        everything since the reset is in the run arrays and goes into the recording (the
-        preview points from now on). Returns the episode's folder."""
+        everything since the reset is in the run arrays and goes into the recording.
+        Returns the episode's folder."""
         from concic.io.provenance import git_revision
         from concic.io.recording import RunRecorder
         from concic.run.runner import record_static, vehicle_geometry
@@ -93,9 +93,7 @@ class EpisodeRecorder:
         )
         record_static(recorder, scenario, resolved, self._revision)
         self._current = _Episode(index, scenario, resolved, run_dir, loop, run, recorder)
-        if run.previews is None:  # the run observer keeps the preview points from now on
-            obs = loop.observation
-            run.previews = {loop.step_count: [(p.x_m, p.y_m) for p in obs.preview]}
+        run.recording = True  # the run observer flushes from now on
         run.flush = self._flush  # the run observer's periodic flush, as in the runner
         self.episodes.append(run_dir)
         return run_dir
@@ -174,7 +172,7 @@ class EpisodeRecorder:
         ep = ep or self._current
         if ep is None:
             return
-        run, buf, recorder = ep.run, ep.run.buf, ep.recorder
+        buf, recorder = ep.run.buf, ep.recorder
         path = ep.loop.path
         if final:
             # a diverging step leaves no row (the loop raises before its observers run); a
@@ -185,7 +183,12 @@ class EpisodeRecorder:
             if len(bad):
                 buf.rows = max(1, ep.sent_rows + int(bad[0]))
         ep.sent_rows, ep.sent_ctrl = buf.send(
-            recorder, path, ep.loop.signal_names, run.previews, ep.sent_rows, ep.sent_ctrl
+            recorder,
+            path,
+            ep.loop.signal_names,
+            ep.loop.preview_distances_m,
+            ep.sent_rows,
+            ep.sent_ctrl,
         )
         if ep.sent_rewards < len(ep.reward):
             t = np.asarray(ep.reward_t[ep.sent_rewards :])

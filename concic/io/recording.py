@@ -415,7 +415,6 @@ class RunRecorder:
         which halves the recording's CPU cost and size. Call it with large
         blocks (seconds of simulated time): each call has a fixed cost per entity.
         """
-        rr = self._rr
         groups: dict[str, tuple[np.ndarray, list[str], list[np.ndarray]]] = {}
         for key, (times_s, values) in series.items():
             entity, _, channel = key.rpartition("/")
@@ -428,19 +427,45 @@ class RunRecorder:
                 groups[entity] = (times_s, channels, columns)
             channels.append(channel)
             columns.append(np.asarray(values, dtype=float))
-        time_columns: dict[int, object] = {}  # one arrow time column per time base
+        blocks = {}
         for entity, (times_s, channels, columns) in groups.items():
+            block = np.empty((len(times_s), len(columns)))
+            for j, column in enumerate(columns):
+                block[:, j] = column
+            blocks[entity] = (times_s, block, tuple(channels))
+        self._send_blocks(blocks, copy=False)  # the blocks were just built
+
+    def send_blocks(
+        self, blocks: Mapping[str, tuple[np.ndarray, np.ndarray, Sequence[str]]]
+    ) -> None:
+        """Send scalar series by entity: ``{entity: (time_s (n,), values (n, k), channel
+        names (k))}`` (``concic.run.series.series_blocks``), what ``send_series`` sends
+        without gathering the channels one by one (a column of a row-major run array is
+        strided: copying an entity's channels column by column read the whole array once
+        per channel).
+
+        The values are copied (one pass, into rerun's row layout): rerun encodes and
+        writes after this returns, and the caller may reuse its arrays.
+        """
+        self._send_blocks(blocks, copy=True)
+
+    def _send_blocks(self, blocks, *, copy: bool) -> None:
+        rr = self._rr
+        time_columns: dict[int, object] = {}  # one arrow time column per time base
+        for entity, (times_s, values, channels) in blocks.items():
             n = len(times_s)
             if n == 0:
                 continue
+            block = np.array(values, dtype=float, order="C", copy=copy or None)
+            if block.shape != (n, len(channels)):
+                raise ValueError(
+                    f"{entity}: {block.shape} values for {n} times and {len(channels)} channels"
+                )
             index = time_columns.get(id(times_s))
             if index is None:
                 seconds = np.asarray(times_s, dtype=float)
                 index = time_columns[id(times_s)] = rr.TimeColumn(TIMELINE, duration=seconds)
-            block = np.empty((n, len(columns)))
-            for j, column in enumerate(columns):
-                block[:, j] = column
-            self._send_block(f"{SERIES_ROOT}/{entity}", index, block, channels)
+            self._send_block(f"{SERIES_ROOT}/{entity}", index, block, list(channels))
 
     def _send_block(self, path: str, index, block: np.ndarray, channels: list[str]) -> None:
         known = self._channels.get(path)
@@ -524,18 +549,26 @@ class RunRecorder:
         )
         self._trace.append(len(x))
 
-    def send_marks(self, times_s: np.ndarray, points: Sequence[np.ndarray]) -> None:
+    def send_marks(self, times_s: np.ndarray, points: Sequence[np.ndarray] | np.ndarray) -> None:
         """The look-ahead / preview points a controller was given, one (n, 2) array of path
-        points per control instant, decimated to ``record_3d_hz``."""
+        points per control instant (or one (instants, n, 2) array), decimated to
+        ``record_3d_hz``."""
         if self.geometry is None or len(times_s) == 0:
             return
         times_s = np.asarray(times_s, dtype=float)
         slot = np.floor(times_s / self.frame_period_s + 1e-9)
         keep = np.concatenate([[slot[0] > self._last_mark], slot[1:] > slot[:-1]])
         self._last_mark = float(slot[-1])
-        kept = [np.asarray(points[i], dtype=float).reshape(-1, 2) for i in np.flatnonzero(keep)]
-        if not kept:
+        if not np.any(keep):
             return
+        if isinstance(points, np.ndarray) and points.ndim == 3:
+            kept = points[keep]
+            xy = kept.reshape(-1, 2)
+            lengths = np.full(len(kept), kept.shape[1])
+        else:
+            ahead = [np.asarray(points[i], dtype=float).reshape(-1, 2) for i in keep.nonzero()[0]]
+            lengths = np.array([len(p) for p in ahead])
+            xy = np.concatenate(ahead) if lengths.sum() else np.zeros((0, 2))
         import pyarrow as pa
 
         rr = self._rr
@@ -546,8 +579,6 @@ class RunRecorder:
                 static=True,
             )
             self._marks_styled = True
-        lengths = np.array([len(p) for p in kept])
-        xy = np.concatenate(kept) if lengths.sum() else np.zeros((0, 2))
         xyz = np.column_stack([xy, np.full(len(xy), 0.01)])
         # a variable number of points per row: the positions column built as vector_rows
         # does, with offsets from the lengths

@@ -46,7 +46,7 @@ from concic.run.metrics import summarize, travelled_m
 from concic.run.monitors import check_plausibility
 from concic.run.result import RunResult
 from concic.run.scenario import Scenario, build_path, load_scenario
-from concic.run.series import series_columns
+from concic.run.series import SeriesBlock, series_blocks
 
 # simulated seconds between recording flushes: each send_columns call has a fixed cost, so
 # fewer, larger blocks are cheaper; Ctrl-C and failures still flush everything, only a hard
@@ -173,6 +173,9 @@ class _RunBuffers:
         self.c_time = np.full(n_ctrl + 1, np.nan)
         self.c_measured = np.full((n_ctrl + 1, 3), np.nan)  # offset, heading, speed ref
         self.c_wheels = np.full((n_ctrl + 1, 2), np.nan)
+        # the true arc length at each control instant: where the preview the controller is
+        # shown starts (the recording draws the preview points from it, when it sends them)
+        self.c_s = np.full(n_ctrl + 1, np.nan)
         self.rows = 1  # rows [0, rows) hold finished physics steps
         self.ctrl = 0  # control instants [0, ctrl) hold commands
         self.filled = 0  # rows with errors computed
@@ -199,22 +202,24 @@ class _RunBuffers:
         recorder: Any,
         path: Any,
         names: tuple[str, ...],
-        previews: dict[int, list[tuple[float, float]]] | None,
+        preview_distances_m: Sequence[float],
         rows_from: int,
         ctrl_from: int,
     ) -> tuple[int, int]:
         """Send the rows and control instants filled since (rows_from, ctrl_from) to a
         ``RunRecorder`` (series, 3D frames, preview marks); returns where the next block
-        starts. The preview points sent are taken out of ``previews``."""
+        starts. The preview points are the path at each instant's arc length plus
+        ``preview_distances_m`` (the loop's ``LazyPreview``, evaluated for the whole block
+        at once instead of once a control step)."""
         self.fill_errors(path, self.rows)
         sl, cs = slice(rows_from, self.rows), slice(ctrl_from, self.ctrl)
-        recorder.send_series(self.columns(sl, cs))
+        recorder.send_blocks(self.blocks(sl, cs))
         errors = (self.errors[1, sl], self.errors[2, sl])
         recorder.send_frames(self.time[sl], self.signals[sl], names, errors=errors)
-        previews = {} if previews is None else previews
-        recorder.send_marks(
-            self.c_time[cs], [previews.pop(k, ()) for k in range(cs.start, cs.stop)]
-        )
+        ahead = np.asarray(preview_distances_m, dtype=float)
+        s = self.c_s[cs]
+        xy = path.states((s[:, None] + ahead[None, :]).reshape(-1))[:, :2]
+        recorder.send_marks(self.c_time[cs], xy.reshape(len(s), len(ahead), 2))
         return self.rows, self.ctrl
 
     def held_commands(self, upto: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -224,9 +229,11 @@ class _RunBuffers:
         step = np.maximum(np.arange(upto) - 1, 0) // self.n_sub
         return self.c_cmd[step, 0], self.c_cmd[step, 1], self.c_cmd[step, 2]
 
-    def columns(self, sl: slice, cs: slice) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    def blocks(self, sl: slice, cs: slice) -> dict[str, SeriesBlock]:
+        """The recording's series blocks (``concic.run.series``) of rows ``sl`` and control
+        instants ``cs``."""
         at_control = np.arange(cs.start, cs.stop) * self.n_sub
-        return series_columns(
+        return series_blocks(
             self.time[sl],
             self.c_time[cs],
             self.signals[sl],
@@ -262,9 +269,7 @@ class _RunObserver:
         self.on_control_step = on_control_step
         self.last_flush_s = 0.0  # simulated and wall time of the last flush
         self.last_flush_wall_s = time.perf_counter()
-        # control step -> the path points the controller is shown, for the 3D view; None
-        # when nothing is recorded
-        self.previews: dict[int, list[tuple[float, float]]] | None = None
+        self.recording = False  # a recorder takes the run's blocks (flushed as it goes)
 
     def measure(self, obs: Observation) -> Observation:
         """The sensor: noisy, biased, delayed errors (the loop uses it only when imperfect)."""
@@ -283,11 +288,9 @@ class _RunObserver:
         buf.c_time[k] = obs.time_s
         e = obs.errors
         buf.c_measured[k] = (e.offset_m, e.heading_error_rad, obs.speed_ref_mps)
-        buf.s_hint[1 + k * n_sub : 1 + (k + 1) * n_sub] = loop.errors.s_m
-        if self.previews is not None:
-            ahead = obs.preview
-            positions = getattr(ahead, "positions", None)  # a LazyPreview draws without points
-            self.previews[k] = positions() if positions else [(p.x_m, p.y_m) for p in ahead]
+        s_m = loop.errors.s_m  # where the observation's (lazy) preview starts
+        buf.s_hint[1 + k * n_sub : 1 + (k + 1) * n_sub] = s_m
+        buf.c_s[k] = s_m
 
     def on_reset(self, loop: Any, obs: Observation) -> None:
         self.buf.signals[0] = state_to_row(loop.state)
@@ -309,12 +312,12 @@ class _RunObserver:
             buf.c_cmd[k, 2] = 0.5 * r * (cmd.left_wheel_radps + cmd.right_wheel_radps)
         buf.rows, buf.ctrl = r1, k + 1
         self._seen(k + 1, loop)  # the final one too: what the last observation showed
-        if self.on_control_step is None and self.previews is None and not self.bar.enabled:
+        if self.on_control_step is None and not self.recording and not self.bar.enabled:
             return
         t_end = buf.time[r1 - 1]
         if self.on_control_step is not None:
             self.on_control_step(t_end)
-        if self.previews is not None and (
+        if self.recording and (
             t_end - self.last_flush_s >= FLUSH_EVERY_S
             or time.perf_counter() - self.last_flush_wall_s >= FLUSH_WALL_S
         ):
@@ -356,10 +359,10 @@ def simulate(
     def flush() -> None:
         if recorder is None:
             return
-        sent[:] = buf.send(recorder, path, names, run.previews, sent[0], sent[1])
+        sent[:] = buf.send(recorder, path, names, loop.preview_distances_m, sent[0], sent[1])
 
     run.flush = flush
-    run.previews = {} if recorder is not None else None
+    run.recording = recorder is not None
     run.on_control_step = on_control_step
     error_text = None
     wall0 = time.perf_counter()

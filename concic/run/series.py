@@ -1,7 +1,15 @@
-"""The recording's series layout: which run array goes to which entity and channel."""
+"""The recording's series layout: which run array goes to which entity and channel.
+
+An entity is one row of scalars per time (all its channels at one rate). The
+layout is written once, as blocks (``series_blocks``: ``{entity: (time_s,
+values (rows, channels), channel names)}``), which is what the recorder sends;
+``series_columns`` is the same layout one channel at a time, as ``read_series``
+gives it back.
+"""
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 
 import numpy as np
@@ -22,6 +30,93 @@ _SIGNAL_SERIES = {
     "rear_steer_rad": "steering/rear_rad",
 }
 
+# (time_s (rows,), values (rows, channels), channel names)
+SeriesBlock = tuple[np.ndarray, np.ndarray, tuple[str, ...]]
+
+
+def series_blocks(
+    t: np.ndarray,
+    tc: np.ndarray,
+    signals: np.ndarray,
+    names: Sequence[str],
+    *,
+    errors: tuple[np.ndarray, ...],
+    control: tuple[np.ndarray, ...],
+    wheel_commands: np.ndarray | None = None,
+) -> dict[str, SeriesBlock]:
+    """The recording's series by entity: physics-rate ones at ``t``, control-rate ones at
+    ``tc``.
+
+    What changes only at control instants (commands, held between them; the
+    measured errors; the path point) is recorded at the control rate: the same
+    information in a tenth of the rows. The plant signals' blocks are column
+    slices of ``signals`` (views where an entity's signals are adjacent).
+    """
+    offset, heading = errors
+    meas_off, meas_head, v_ref, front_cmd, rear_cmd, speed_cmd, s_m, kappa = control
+
+    def block(*columns):
+        return np.column_stack(columns) if len(columns) > 1 else np.reshape(columns[0], (-1, 1))
+
+    out = {
+        "errors": (t, block(offset, heading), ("offset_m", "heading_error_rad")),
+        # the plot's unit
+        "errors/heading": (t, block(np.degrees(heading)), ("heading_error_deg",)),
+        "errors/measured": (tc, block(meas_off, meas_head), ("offset_m", "heading_error_rad")),
+        "path": (tc, block(s_m, kappa), ("s_m", "curvature_per_m")),
+        "steering/command": (tc, block(front_cmd, rear_cmd), ("front_rad", "rear_rad")),
+        "speed/command": (tc, block(speed_cmd), ("speed_mps",)),
+        "speed/reference": (tc, block(v_ref), ("speed_mps",)),
+    }
+    if wheel_commands is not None:  # differential drive steers by its wheel speeds
+        out["steering/wheel_command"] = (
+            tc,
+            np.asarray(wheel_commands)[:, :2],
+            ("left_radps", "right_radps"),
+        )
+    out.update(signal_blocks(t, signals, names))
+    return out
+
+
+def signal_blocks(
+    t: np.ndarray, signals: np.ndarray, names: Sequence[str]
+) -> dict[str, SeriesBlock]:
+    """The plant signals' blocks (the recording's ``body/``, ``speed/``, ``steering/``,
+    ``tyres/`` entities), each a column slice of ``signals``."""
+    return {
+        entity: (t, signals[:, columns], channels)
+        for entity, columns, channels in _signal_layout(tuple(names))
+    }
+
+
+@functools.lru_cache(maxsize=64)
+def _signal_layout(names: tuple[str, ...]) -> tuple[tuple[str, object, tuple[str, ...]], ...]:
+    """(entity, columns of the signal array, channel names) per entity, in the order the
+    signals first name them; columns is a slice where they are adjacent (a view, no gather)."""
+    groups: dict[str, tuple[list[int], list[str]]] = {}
+    for i, name in enumerate(names):
+        # per-wheel channels are "<signal>/<wheel>": one entity per signal, a channel per wheel
+        key = _SIGNAL_SERIES.get(name, f"tyres/{name}" if "/" in name else f"body/other/{name}")
+        entity, _, channel = key.rpartition("/")
+        columns, channels = groups.setdefault(entity, ([], []))
+        columns.append(i)
+        channels.append(channel)
+    layout = []
+    for entity, (columns, channels) in groups.items():
+        adjacent = columns == list(range(columns[0], columns[0] + len(columns)))
+        index = slice(columns[0], columns[-1] + 1) if adjacent else np.array(columns)
+        layout.append((entity, index, tuple(channels)))
+    return tuple(layout)
+
+
+def flatten(blocks: dict[str, SeriesBlock]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """``{"<entity>/<channel>": (time_s, values)}``: the blocks one channel at a time."""
+    return {
+        f"{entity}/{channel}": (times, values[:, j])
+        for entity, (times, values, channels) in blocks.items()
+        for j, channel in enumerate(channels)
+    }
+
 
 def series_columns(
     t: np.ndarray,
@@ -33,43 +128,17 @@ def series_columns(
     control: tuple[np.ndarray, ...],
     wheel_commands: np.ndarray | None = None,
 ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """The recording's series: physics-rate ones at ``t``, control-rate ones at ``tc``.
-
-    Keys are ``<entity>/<channel>``; the channels of one entity share one time
-    base, so the recorder sends each entity as one row of scalars per time.
-    What changes only at control instants (commands, held between them; the
-    measured errors; the path point) is recorded at the control rate: the same
-    information in a tenth of the rows.
-    """
-    offset, heading = errors
-    meas_off, meas_head, v_ref, front_cmd, rear_cmd, speed_cmd, s_m, kappa = control
-    out = {
-        "errors/offset_m": (t, offset),
-        "errors/heading_error_rad": (t, heading),
-        "errors/heading/heading_error_deg": (t, np.degrees(heading)),  # the plot's unit
-        "errors/measured/offset_m": (tc, meas_off),
-        "errors/measured/heading_error_rad": (tc, meas_head),
-        "path/s_m": (tc, s_m),
-        "path/curvature_per_m": (tc, kappa),
-        "steering/command/front_rad": (tc, front_cmd),
-        "steering/command/rear_rad": (tc, rear_cmd),
-        "speed/command/speed_mps": (tc, speed_cmd),
-        "speed/reference/speed_mps": (tc, v_ref),
-    }
-    if wheel_commands is not None:  # differential drive steers by its wheel speeds
-        out["steering/wheel_command/left_radps"] = (tc, wheel_commands[:, 0])
-        out["steering/wheel_command/right_radps"] = (tc, wheel_commands[:, 1])
-    out.update(signal_series(t, signals, names))
-    return out
+    """``series_blocks`` one channel at a time: ``{"<entity>/<channel>": (time_s, values)}``,
+    the keys ``read_series`` returns."""
+    return flatten(
+        series_blocks(
+            t, tc, signals, names, errors=errors, control=control, wheel_commands=wheel_commands
+        )
+    )
 
 
 def signal_series(
     t: np.ndarray, signals: np.ndarray, names: Sequence[str]
 ) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """The plant signals' series (the recording's ``body/``, ``speed/``, ``steering/``, ...)."""
-    out = {}
-    for i, name in enumerate(names):
-        # per-wheel channels are "<signal>/<wheel>": one entity per signal, a channel per wheel
-        key = _SIGNAL_SERIES.get(name, f"tyres/{name}" if "/" in name else f"body/other/{name}")
-        out[key] = (t, signals[:, i])
-    return out
+    return flatten(signal_blocks(t, signals, names))
