@@ -40,6 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
+from concic.io.background import BackgroundCalls
 from concic.io.rrd_file import open_reader, readable_rrd
 
 TIMELINE = "sim_time"
@@ -326,6 +327,8 @@ class RunRecorder:
         self._marks_styled = False
         self._channels: dict[str, tuple[str, ...]] = {}
         self._offset_cache: dict[tuple[int, int], object] = {}  # arrow offsets by shape
+        # the arrow columns and rerun's sends of the time series, frames and marks
+        self._calls = BackgroundCalls("concic-recorder")
         self._closed = False
         if geometry is not None:
             self._log_geometry(geometry)
@@ -450,35 +453,47 @@ class RunRecorder:
         self._send_blocks(blocks, copy=True)
 
     def _send_blocks(self, blocks, *, copy: bool) -> None:
-        rr = self._rr
-        time_columns: dict[int, object] = {}  # one arrow time column per time base
+        # here, in the caller's thread: the checks (a refusal is raised where it was asked
+        # for) and the copies (the worker runs after the caller has moved on)
+        seconds_of: dict[int, np.ndarray] = {}  # one copy per time base
+        items = []
         for entity, (times_s, values, channels) in blocks.items():
             n = len(times_s)
             if n == 0:
                 continue
             block = np.array(values, dtype=float, order="C", copy=copy or None)
+            channels = tuple(channels)
             if block.shape != (n, len(channels)):
                 raise ValueError(
                     f"{entity}: {block.shape} values for {n} times and {len(channels)} channels"
                 )
-            index = time_columns.get(id(times_s))
-            if index is None:
-                seconds = np.asarray(times_s, dtype=float)
-                index = time_columns[id(times_s)] = rr.TimeColumn(TIMELINE, duration=seconds)
-            self._send_block(f"{SERIES_ROOT}/{entity}", index, block, list(channels))
+            path = f"{SERIES_ROOT}/{entity}"
+            known = self._channels.get(path)
+            if known is None:
+                self._channels[path] = channels
+            elif known != channels:
+                raise ValueError(f"{path}: channels changed from {known} to {channels}")
+            seconds = seconds_of.get(id(times_s))
+            if seconds is None:
+                seconds = seconds_of[id(times_s)] = np.array(times_s, dtype=float)
+            items.append((path, seconds, block, channels, known is None))
+        if items:
+            self._calls.submit(self._send_blocks_now, items)
 
-    def _send_block(self, path: str, index, block: np.ndarray, channels: list[str]) -> None:
-        known = self._channels.get(path)
-        if known is None:
-            self._channels[path] = tuple(channels)
-            # the legend names, and what read_series splits the rows by
-            self.rec.log(path, self._rr.SeriesLines(names=channels), static=True)
-        elif known != tuple(channels):
-            raise ValueError(f"{path}: channels changed from {known} to {tuple(channels)}")
-        descriptor = self._rr.Scalars.descriptor_scalars()
-        self.rec.send_columns(
-            path, indexes=[index], columns=[scalar_rows(descriptor, block, self._offset_cache)]
-        )
+    def _send_blocks_now(self, items) -> None:
+        """The worker's part of ``send_blocks``: arrow columns and rerun's send."""
+        rr = self._rr
+        descriptor = rr.Scalars.descriptor_scalars()
+        time_columns: dict[int, object] = {}  # one arrow time column per time base
+        for path, seconds, block, channels, first in items:
+            if first:  # the legend names, and what read_series splits the rows by
+                self.rec.log(path, rr.SeriesLines(names=list(channels)), static=True)
+            index = time_columns.get(id(seconds))
+            if index is None:
+                index = time_columns[id(seconds)] = rr.TimeColumn(TIMELINE, duration=seconds)
+            self.rec.send_columns(
+                path, indexes=[index], columns=[scalar_rows(descriptor, block, self._offset_cache)]
+            )
 
     def log_steer_limits(self, max_steer_rad: float, duration_s: float) -> None:
         """The steering limits as two lines over the run (drawn in the steering plot)."""
@@ -535,7 +550,11 @@ class RunRecorder:
             return
         self._last_slot = float(slot[-1])
         kept_errors = None if errors is None else tuple(np.asarray(e)[keep] for e in errors)
-        self._send_frames(times_s[keep], signals[keep], list(names), spin[keep], kept_errors)
+        # the kept rows are copies (boolean indexing): the worker may run after the caller
+        # has reused its arrays
+        self._calls.submit(
+            self._send_frames, times_s[keep], signals[keep], list(names), spin[keep], kept_errors
+        )
 
     def _log_trace(self, x: np.ndarray, y: np.ndarray, offset: np.ndarray) -> None:
         """The driven trace, as static points coloured by their offset: the whole trace
@@ -562,13 +581,16 @@ class RunRecorder:
         if not np.any(keep):
             return
         if isinstance(points, np.ndarray) and points.ndim == 3:
-            kept = points[keep]
+            kept = points[keep]  # a copy (boolean indexing)
             xy = kept.reshape(-1, 2)
             lengths = np.full(len(kept), kept.shape[1])
         else:
             ahead = [np.asarray(points[i], dtype=float).reshape(-1, 2) for i in keep.nonzero()[0]]
             lengths = np.array([len(p) for p in ahead])
             xy = np.concatenate(ahead) if lengths.sum() else np.zeros((0, 2))
+        self._calls.submit(self._send_marks_now, times_s[keep], xy, lengths)
+
+    def _send_marks_now(self, times_s: np.ndarray, xy: np.ndarray, lengths: np.ndarray) -> None:
         import pyarrow as pa
 
         rr = self._rr
@@ -589,7 +611,7 @@ class RunRecorder:
         )
         self.rec.send_columns(
             "world/preview",
-            indexes=[rr.TimeColumn(TIMELINE, duration=times_s[keep])],
+            indexes=[rr.TimeColumn(TIMELINE, duration=times_s)],
             columns=[column],
         )
 
@@ -680,17 +702,28 @@ class RunRecorder:
             )
 
     def sync(self) -> None:
-        """Wait until everything sent so far is in the file (rerun encodes and writes in its
-        own threads), so a killed process leaves it readable."""
+        """Wait until everything sent so far is in the file (the recorder's worker hands it
+        to rerun, which encodes and writes in its own threads), so a killed process leaves
+        it readable."""
         if not self._closed:
+            self._calls.drain()
             self.rec.flush(timeout_sec=10.0)
 
     def close(self) -> None:
+        """Send everything still queued, write it and close the file. A failure of the
+        worker is raised after the file is closed with what reached it."""
         if self._closed:
             return
+        failure = None
+        try:
+            self._calls.drain()
+        except Exception as err:
+            failure = err
         self.rec.flush()
         self.rec.disconnect()
         self._closed = True
+        if failure is not None:
+            raise failure
 
 
 def _blueprint(geometry: VehicleGeometry | None):
