@@ -47,7 +47,19 @@ from pathlib import Path
 SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "concic3_demo.toml"
 PAIRS = 9
 GOAL_RATIO = 1.10
-_RECORDER_CALLS = ("__init__", "log_text", "log_path", "send_series", "send_frames", "close")
+# every RunRecorder call the runner makes (send_blocks and send_marks were left out before,
+# so their main-thread part counted nowhere)
+_RECORDER_CALLS = (
+    "__init__",
+    "log_text",
+    "log_path",
+    "log_steer_limits",
+    "send_series",
+    "send_blocks",
+    "send_frames",
+    "send_marks",
+    "close",
+)
 
 
 @contextlib.contextmanager
@@ -158,7 +170,7 @@ def main(pairs: int = PAIRS) -> dict:
         f"{max(cpu_ratios):.3f}; fastest-of x{out['cpu_ratio_fastest']:.3f}), "
         f"{out['recording_cost_us_per_step']:.2f} us wall per physics step; recorder CPU "
         f"{1e3 * out['recorder_main_thread_cpu_s']:.0f} ms main thread + "
-        f"{1e3 * out['recorder_other_threads_cpu_s']:.0f} ms rerun threads = "
+        f"{1e3 * out['recorder_other_threads_cpu_s']:.0f} ms recorder worker + rerun threads = "
         f"{100 * out['recorder_cpu_share']:.1f} % of the unrecorded run's "
         f"{plain_cpu:.2f} s CPU; {out['rrd_size_mb']:.1f} MB for {steps} steps; "
         f"unrecorded run {out['wall_unrecorded_median_s']:.2f} s wall; goal <= x{GOAL_RATIO}: "

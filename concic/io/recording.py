@@ -327,19 +327,26 @@ class RunRecorder:
         self._marks_styled = False
         self._channels: dict[str, tuple[str, ...]] = {}
         self._offset_cache: dict[tuple[int, int], object] = {}  # arrow offsets by shape
-        # the arrow columns and rerun's sends of the time series, frames and marks
+        # rerun's logging and sends (static data, the time series, frames and marks), in
+        # the order they were asked for
         self._calls = BackgroundCalls("concic-recorder")
         self._closed = False
         if geometry is not None:
-            self._log_geometry(geometry)
+            self._calls.submit(self._log_geometry, geometry)
 
     # --- static -----------------------------------------------------------------
     def log_text(self, entity: str, text: str, markdown: bool = False) -> None:
+        self._calls.submit(self._log_text_now, entity, text, markdown)
+
+    def _log_text_now(self, entity: str, text: str, markdown: bool) -> None:
         media = self._rr.MediaType.MARKDOWN if markdown else self._rr.MediaType.TEXT
         self.rec.log(entity, self._rr.TextDocument(text, media_type=media), static=True)
 
     def log_path(self, xy: np.ndarray) -> None:
-        xyz = np.column_stack([xy, np.full(len(xy), 0.002)])
+        xyz = np.column_stack([xy, np.full(len(xy), 0.002)])  # a copy
+        self._calls.submit(self._log_path_now, xyz)
+
+    def _log_path_now(self, xyz: np.ndarray) -> None:
         self.rec.log(
             "world/path",
             self._rr.LineStrips3D([xyz], colors=[(90, 160, 255)], radii=0.01),
@@ -406,7 +413,7 @@ class RunRecorder:
             # the tyre's lateral force acts at the contact, under the wheel centre
             # (radii only: a static component would hide the per-frame vectors)
             self.rec.log(f"{base}/force", rr.Arrows3D.from_fields(radii=[0.015]), static=True)
-        self.log_text("meta/legend", LEGEND.format(scale=FORCE_SCALE_N_PER_M), markdown=True)
+        self._log_text_now("meta/legend", LEGEND.format(scale=FORCE_SCALE_N_PER_M), markdown=True)
 
     # --- time series --------------------------------------------------------------
     def send_series(self, series: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> None:
@@ -497,6 +504,9 @@ class RunRecorder:
 
     def log_steer_limits(self, max_steer_rad: float, duration_s: float) -> None:
         """The steering limits as two lines over the run (drawn in the steering plot)."""
+        self._calls.submit(self._log_steer_limits_now, float(max_steer_rad), float(duration_s))
+
+    def _log_steer_limits_now(self, max_steer_rad: float, duration_s: float) -> None:
         rr = self._rr
         t = np.array([0.0, float(duration_s)])
         self.rec.log(
