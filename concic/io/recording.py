@@ -305,16 +305,8 @@ class RunRecorder:
         self._rr = rr
         self.path = Path(rrd_path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.path.touch()  # a folder that cannot take the file refuses here, not later
         self.rec = rr.RecordingStream("concic", recording_id=recording_id or recording_name)
-        if live_url is None:
-            self.rec.save(str(self.path), default_blueprint=_blueprint(geometry))
-        else:  # the file and a running viewer (rerun+http://HOST:PORT/proxy), same data
-            self.rec.set_sinks(
-                rr.FileSink(str(self.path)),
-                rr.GrpcSink(live_url),
-                default_blueprint=_blueprint(geometry),
-            )
-        self.rec.send_recording_name(recording_name)
         self.geometry = geometry
         self.frame_period_s = 1.0 / record_3d_hz
         self._last_slot = -1.0
@@ -331,8 +323,25 @@ class RunRecorder:
         # the order they were asked for
         self._calls = BackgroundCalls("concic-recorder")
         self._closed = False
+        # the first call: nothing is logged before the sinks are open
+        self._calls.submit(self._open, geometry, recording_name, live_url)
+
+    def _open(
+        self, geometry: VehicleGeometry | None, recording_name: str, live_url: str | None
+    ) -> None:
+        """The sinks, the default layout (building it costs ~9 ms), the name, the geometry."""
+        rr = self._rr
+        if live_url is None:
+            self.rec.save(str(self.path), default_blueprint=_blueprint(geometry))
+        else:  # the file and a running viewer (rerun+http://HOST:PORT/proxy), same data
+            self.rec.set_sinks(
+                rr.FileSink(str(self.path)),
+                rr.GrpcSink(live_url),
+                default_blueprint=_blueprint(geometry),
+            )
+        self.rec.send_recording_name(recording_name)
         if geometry is not None:
-            self._calls.submit(self._log_geometry, geometry)
+            self._log_geometry(geometry)
 
     # --- static -----------------------------------------------------------------
     def log_text(self, entity: str, text: str, markdown: bool = False) -> None:
