@@ -6,17 +6,25 @@ recorder large blocks, which it sends with ``send_columns``. The file is
 written as the run goes, so an interrupted or diverged run still leaves a
 readable recording.
 
-Where the cost of recording the 45 s demo (45k physics steps, 17 MB) goes
-(bench/bench_recording.py, perf): about 25-35 ms of main-thread CPU (set-up
-and blueprint ~7 ms; ``send_columns`` ~11 ms, mostly rerun generating a row id
-per row; filling the blocks ~6 ms; 3D frames ~5 ms) and 45-60 ms in rerun's
-file-writer thread, which LZ4-compresses and writes every byte (lz4_flex alone
-~27 ms: float64 samples do not compress, but are compressed anyway). The
-columns are therefore built straight as arrow arrays (``scalar_rows``,
-``vector_rows``), equal to what rerun's ``Scalars.columns``/``Transform3D.columns``
-build but without their per-call copies and Python offset arithmetic (which
-cost as much as the send itself), and each entity holds every channel of its
+Where the cost of recording the 45 s demo (45k physics steps, 19 MB) goes
+(bench/bench_recording.py, perf): rerun generating a row id per row and
+chunking in ``send_columns`` (~16 ms), building the arrow columns and the 3D
+frames' arrays (~15 ms), the set-up and default layout (~10 ms), and 50-100 ms
+in rerun's file-writer thread, which LZ4-compresses and writes every byte
+(lz4_flex alone ~30 ms: float64 samples do not compress, but are compressed
+anyway; rerun 0.41 has no setting for it). The columns are built straight as
+arrow arrays (``scalar_rows``, ``vector_rows``), equal to what rerun's
+``Scalars.columns``/``Transform3D.columns`` build but without their per-call
+copies and Python offset arithmetic, and each entity holds every channel of its
 group so the per-row overhead (row id, time, offset) is paid once per group.
+
+All of rerun's work runs on one worker thread (``concic.io.background``), in
+the order it was asked for: the caller's thread only checks what it is given
+and copies it (the worker runs after the caller has moved on and reused its
+arrays), so on a machine with a free core the sends overlap the simulation
+(``send_columns`` and the big copies inside it release the GIL). ``sync`` and
+``close`` wait for the worker; a failure in it is raised there, in the
+caller's thread.
 
 Entity layout (also what ``read_series`` returns):
 
