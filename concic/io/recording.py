@@ -746,9 +746,10 @@ class RunRecorder:
             self._calls.drain()
         except Exception as err:
             failure = err
-        self.rec.flush()
-        self.rec.disconnect()
-        self._closed = True
+        finally:  # a second Ctrl-C while waiting still writes what reached rerun
+            self.rec.flush()
+            self.rec.disconnect()
+            self._closed = True
         if failure is not None:
             raise failure
 
