@@ -33,11 +33,12 @@ flush, 3 pairs on the loaded machine: recorder CPU 56 ms main thread + 77 ms rer
 Session 5 (the unrecorded run is 2.5x faster since issue 11, so the same recorder cost
 weighs 2.5x more): the preview points drawn per flushed block instead of every control step,
 the series handed over as per-entity blocks, and every rerun call made on the recorder's
-worker thread (concic.io.background). Four sessions under load 7-8: wall x1.107, x1.048,
-x1.194, x1.019 (the previous code interleaved: x1.234, x1.263); recorder CPU 14-17 ms main
-thread (was 56-72 ms) + 121-157 ms worker and rerun threads = 14-16.5 % of the unrecorded
-run's CPU. The work moved off the run's thread rather than vanished: on a machine without
-a free core the wall ratio follows that total.
+worker thread (concic.io.background). Five sessions under load 5-15: wall x1.107, x1.048,
+x1.194, x1.019, x1.302 (the previous code interleaved at load 7: x1.234, x1.263); recorder
+CPU 14-23 ms main thread (was 56-72 ms) + 121-157 ms worker and rerun threads = 14-16.5 % of
+the unrecorded run's CPU (238 ms, 28 % in the session at load 12). The work moved off the
+run's thread rather than vanished: on a machine without a free core the wall ratio follows
+that total.
 
 The plant is MuJoCo when this install has it (the case the goal is about:
 the cheapest plant per step, so recording weighs most), else nonlinear3.
