@@ -30,6 +30,16 @@ the trace as coloured points, preview points, one unit per plot) and the 3 s wal
 flush, 3 pairs on the loaded machine: recorder CPU 56 ms main thread + 77 ms rerun threads
 = 7.1 % of the unrecorded run's CPU, 19.0 MB; the wall ratios (x0.83-1.07) are load noise.
 
+Session 5 (the unrecorded run is 2.5x faster since issue 11, so the same recorder cost
+weighs 2.5x more): the preview points drawn per flushed block instead of every control step,
+the series handed over as per-entity blocks, and every rerun call made on the recorder's
+worker thread (concic.io.background). Five sessions under load 5-15: wall x1.107, x1.048,
+x1.194, x1.019, x1.302 (the previous code interleaved at load 7: x1.234, x1.263); recorder
+CPU 14-23 ms main thread (was 56-72 ms) + 121-157 ms worker and rerun threads = 14-16.5 % of
+the unrecorded run's CPU (238 ms, 28 % in the session at load 12). The work moved off the
+run's thread rather than vanished: on a machine without a free core the wall ratio follows
+that total.
+
 The plant is MuJoCo when this install has it (the case the goal is about:
 the cheapest plant per step, so recording weighs most), else nonlinear3.
 """
@@ -47,7 +57,19 @@ from pathlib import Path
 SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "concic3_demo.toml"
 PAIRS = 9
 GOAL_RATIO = 1.10
-_RECORDER_CALLS = ("__init__", "log_text", "log_path", "send_series", "send_frames", "close")
+# every RunRecorder call the runner makes (send_blocks and send_marks were left out before,
+# so their main-thread part counted nowhere)
+_RECORDER_CALLS = (
+    "__init__",
+    "log_text",
+    "log_path",
+    "log_steer_limits",
+    "send_series",
+    "send_blocks",
+    "send_frames",
+    "send_marks",
+    "close",
+)
 
 
 @contextlib.contextmanager
@@ -158,7 +180,7 @@ def main(pairs: int = PAIRS) -> dict:
         f"{max(cpu_ratios):.3f}; fastest-of x{out['cpu_ratio_fastest']:.3f}), "
         f"{out['recording_cost_us_per_step']:.2f} us wall per physics step; recorder CPU "
         f"{1e3 * out['recorder_main_thread_cpu_s']:.0f} ms main thread + "
-        f"{1e3 * out['recorder_other_threads_cpu_s']:.0f} ms rerun threads = "
+        f"{1e3 * out['recorder_other_threads_cpu_s']:.0f} ms recorder worker + rerun threads = "
         f"{100 * out['recorder_cpu_share']:.1f} % of the unrecorded run's "
         f"{plain_cpu:.2f} s CPU; {out['rrd_size_mb']:.1f} MB for {steps} steps; "
         f"unrecorded run {out['wall_unrecorded_median_s']:.2f} s wall; goal <= x{GOAL_RATIO}: "

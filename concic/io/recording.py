@@ -6,17 +6,25 @@ recorder large blocks, which it sends with ``send_columns``. The file is
 written as the run goes, so an interrupted or diverged run still leaves a
 readable recording.
 
-Where the cost of recording the 45 s demo (45k physics steps, 17 MB) goes
-(bench/bench_recording.py, perf): about 25-35 ms of main-thread CPU (set-up
-and blueprint ~7 ms; ``send_columns`` ~11 ms, mostly rerun generating a row id
-per row; filling the blocks ~6 ms; 3D frames ~5 ms) and 45-60 ms in rerun's
-file-writer thread, which LZ4-compresses and writes every byte (lz4_flex alone
-~27 ms: float64 samples do not compress, but are compressed anyway). The
-columns are therefore built straight as arrow arrays (``scalar_rows``,
-``vector_rows``), equal to what rerun's ``Scalars.columns``/``Transform3D.columns``
-build but without their per-call copies and Python offset arithmetic (which
-cost as much as the send itself), and each entity holds every channel of its
+Where the cost of recording the 45 s demo (45k physics steps, 19 MB) goes
+(bench/bench_recording.py, perf): rerun generating a row id per row and
+chunking in ``send_columns`` (~16 ms), building the arrow columns and the 3D
+frames' arrays (~15 ms), the set-up and default layout (~10 ms), and 50-100 ms
+in rerun's file-writer thread, which LZ4-compresses and writes every byte
+(lz4_flex alone ~30 ms: float64 samples do not compress, but are compressed
+anyway; rerun 0.41 has no setting for it). The columns are built straight as
+arrow arrays (``scalar_rows``, ``vector_rows``), equal to what rerun's
+``Scalars.columns``/``Transform3D.columns`` build but without their per-call
+copies and Python offset arithmetic, and each entity holds every channel of its
 group so the per-row overhead (row id, time, offset) is paid once per group.
+
+All of rerun's work runs on one worker thread (``concic.io.background``), in
+the order it was asked for: the caller's thread only checks what it is given
+and copies it (the worker runs after the caller has moved on and reused its
+arrays), so on a machine with a free core the sends overlap the simulation
+(``send_columns`` and the big copies inside it release the GIL). ``sync`` and
+``close`` wait for the worker; a failure in it is raised there, in the
+caller's thread.
 
 Entity layout (also what ``read_series`` returns):
 
@@ -40,6 +48,7 @@ from pathlib import Path
 
 import numpy as np
 
+from concic.io.background import BackgroundCalls
 from concic.io.rrd_file import open_reader, readable_rrd
 
 TIMELINE = "sim_time"
@@ -304,16 +313,8 @@ class RunRecorder:
         self._rr = rr
         self.path = Path(rrd_path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.path.touch()  # a folder that cannot take the file refuses here, not later
         self.rec = rr.RecordingStream("concic", recording_id=recording_id or recording_name)
-        if live_url is None:
-            self.rec.save(str(self.path), default_blueprint=_blueprint(geometry))
-        else:  # the file and a running viewer (rerun+http://HOST:PORT/proxy), same data
-            self.rec.set_sinks(
-                rr.FileSink(str(self.path)),
-                rr.GrpcSink(live_url),
-                default_blueprint=_blueprint(geometry),
-            )
-        self.rec.send_recording_name(recording_name)
         self.geometry = geometry
         self.frame_period_s = 1.0 / record_3d_hz
         self._last_slot = -1.0
@@ -326,17 +327,43 @@ class RunRecorder:
         self._marks_styled = False
         self._channels: dict[str, tuple[str, ...]] = {}
         self._offset_cache: dict[tuple[int, int], object] = {}  # arrow offsets by shape
+        # rerun's logging and sends (static data, the time series, frames and marks), in
+        # the order they were asked for
+        self._calls = BackgroundCalls("concic-recorder")
         self._closed = False
+        # the first call: nothing is logged before the sinks are open
+        self._calls.submit(self._open, geometry, recording_name, live_url)
+
+    def _open(
+        self, geometry: VehicleGeometry | None, recording_name: str, live_url: str | None
+    ) -> None:
+        """The sinks, the default layout (building it costs ~9 ms), the name, the geometry."""
+        rr = self._rr
+        if live_url is None:
+            self.rec.save(str(self.path), default_blueprint=_blueprint(geometry))
+        else:  # the file and a running viewer (rerun+http://HOST:PORT/proxy), same data
+            self.rec.set_sinks(
+                rr.FileSink(str(self.path)),
+                rr.GrpcSink(live_url),
+                default_blueprint=_blueprint(geometry),
+            )
+        self.rec.send_recording_name(recording_name)
         if geometry is not None:
             self._log_geometry(geometry)
 
     # --- static -----------------------------------------------------------------
     def log_text(self, entity: str, text: str, markdown: bool = False) -> None:
+        self._calls.submit(self._log_text_now, entity, text, markdown)
+
+    def _log_text_now(self, entity: str, text: str, markdown: bool) -> None:
         media = self._rr.MediaType.MARKDOWN if markdown else self._rr.MediaType.TEXT
         self.rec.log(entity, self._rr.TextDocument(text, media_type=media), static=True)
 
     def log_path(self, xy: np.ndarray) -> None:
-        xyz = np.column_stack([xy, np.full(len(xy), 0.002)])
+        xyz = np.column_stack([xy, np.full(len(xy), 0.002)])  # a copy
+        self._calls.submit(self._log_path_now, xyz)
+
+    def _log_path_now(self, xyz: np.ndarray) -> None:
         self.rec.log(
             "world/path",
             self._rr.LineStrips3D([xyz], colors=[(90, 160, 255)], radii=0.01),
@@ -403,7 +430,7 @@ class RunRecorder:
             # the tyre's lateral force acts at the contact, under the wheel centre
             # (radii only: a static component would hide the per-frame vectors)
             self.rec.log(f"{base}/force", rr.Arrows3D.from_fields(radii=[0.015]), static=True)
-        self.log_text("meta/legend", LEGEND.format(scale=FORCE_SCALE_N_PER_M), markdown=True)
+        self._log_text_now("meta/legend", LEGEND.format(scale=FORCE_SCALE_N_PER_M), markdown=True)
 
     # --- time series --------------------------------------------------------------
     def send_series(self, series: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> None:
@@ -415,7 +442,6 @@ class RunRecorder:
         which halves the recording's CPU cost and size. Call it with large
         blocks (seconds of simulated time): each call has a fixed cost per entity.
         """
-        rr = self._rr
         groups: dict[str, tuple[np.ndarray, list[str], list[np.ndarray]]] = {}
         for key, (times_s, values) in series.items():
             entity, _, channel = key.rpartition("/")
@@ -428,35 +454,76 @@ class RunRecorder:
                 groups[entity] = (times_s, channels, columns)
             channels.append(channel)
             columns.append(np.asarray(values, dtype=float))
-        time_columns: dict[int, object] = {}  # one arrow time column per time base
+        blocks = {}
         for entity, (times_s, channels, columns) in groups.items():
+            block = np.empty((len(times_s), len(columns)))
+            for j, column in enumerate(columns):
+                block[:, j] = column
+            blocks[entity] = (times_s, block, tuple(channels))
+        self._send_blocks(blocks, copy=False)  # the blocks were just built
+
+    def send_blocks(
+        self, blocks: Mapping[str, tuple[np.ndarray, np.ndarray, Sequence[str]]]
+    ) -> None:
+        """Send scalar series by entity: ``{entity: (time_s (n,), values (n, k), channel
+        names (k))}`` (``concic.run.series.series_blocks``), what ``send_series`` sends
+        without gathering the channels one by one (a column of a row-major run array is
+        strided: copying an entity's channels column by column read the whole array once
+        per channel).
+
+        The values are copied (one pass, into rerun's row layout): rerun encodes and
+        writes after this returns, and the caller may reuse its arrays.
+        """
+        self._send_blocks(blocks, copy=True)
+
+    def _send_blocks(self, blocks, *, copy: bool) -> None:
+        # here, in the caller's thread: the checks (a refusal is raised where it was asked
+        # for) and the copies (the worker runs after the caller has moved on)
+        seconds_of: dict[int, np.ndarray] = {}  # one copy per time base
+        items = []
+        for entity, (times_s, values, channels) in blocks.items():
             n = len(times_s)
             if n == 0:
                 continue
-            index = time_columns.get(id(times_s))
-            if index is None:
-                seconds = np.asarray(times_s, dtype=float)
-                index = time_columns[id(times_s)] = rr.TimeColumn(TIMELINE, duration=seconds)
-            block = np.empty((n, len(columns)))
-            for j, column in enumerate(columns):
-                block[:, j] = column
-            self._send_block(f"{SERIES_ROOT}/{entity}", index, block, channels)
+            block = np.array(values, dtype=float, order="C", copy=copy or None)
+            channels = tuple(channels)
+            if block.shape != (n, len(channels)):
+                raise ValueError(
+                    f"{entity}: {block.shape} values for {n} times and {len(channels)} channels"
+                )
+            path = f"{SERIES_ROOT}/{entity}"
+            known = self._channels.get(path)
+            if known is None:
+                self._channels[path] = channels
+            elif known != channels:
+                raise ValueError(f"{path}: channels changed from {known} to {channels}")
+            seconds = seconds_of.get(id(times_s))
+            if seconds is None:
+                seconds = seconds_of[id(times_s)] = np.array(times_s, dtype=float)
+            items.append((path, seconds, block, channels, known is None))
+        if items:
+            self._calls.submit(self._send_blocks_now, items)
 
-    def _send_block(self, path: str, index, block: np.ndarray, channels: list[str]) -> None:
-        known = self._channels.get(path)
-        if known is None:
-            self._channels[path] = tuple(channels)
-            # the legend names, and what read_series splits the rows by
-            self.rec.log(path, self._rr.SeriesLines(names=channels), static=True)
-        elif known != tuple(channels):
-            raise ValueError(f"{path}: channels changed from {known} to {tuple(channels)}")
-        descriptor = self._rr.Scalars.descriptor_scalars()
-        self.rec.send_columns(
-            path, indexes=[index], columns=[scalar_rows(descriptor, block, self._offset_cache)]
-        )
+    def _send_blocks_now(self, items) -> None:
+        """The worker's part of ``send_blocks``: arrow columns and rerun's send."""
+        rr = self._rr
+        descriptor = rr.Scalars.descriptor_scalars()
+        time_columns: dict[int, object] = {}  # one arrow time column per time base
+        for path, seconds, block, channels, first in items:
+            if first:  # the legend names, and what read_series splits the rows by
+                self.rec.log(path, rr.SeriesLines(names=list(channels)), static=True)
+            index = time_columns.get(id(seconds))
+            if index is None:
+                index = time_columns[id(seconds)] = rr.TimeColumn(TIMELINE, duration=seconds)
+            self.rec.send_columns(
+                path, indexes=[index], columns=[scalar_rows(descriptor, block, self._offset_cache)]
+            )
 
     def log_steer_limits(self, max_steer_rad: float, duration_s: float) -> None:
         """The steering limits as two lines over the run (drawn in the steering plot)."""
+        self._calls.submit(self._log_steer_limits_now, float(max_steer_rad), float(duration_s))
+
+    def _log_steer_limits_now(self, max_steer_rad: float, duration_s: float) -> None:
         rr = self._rr
         t = np.array([0.0, float(duration_s)])
         self.rec.log(
@@ -510,7 +577,11 @@ class RunRecorder:
             return
         self._last_slot = float(slot[-1])
         kept_errors = None if errors is None else tuple(np.asarray(e)[keep] for e in errors)
-        self._send_frames(times_s[keep], signals[keep], list(names), spin[keep], kept_errors)
+        # the kept rows are copies (boolean indexing): the worker may run after the caller
+        # has reused its arrays
+        self._calls.submit(
+            self._send_frames, times_s[keep], signals[keep], list(names), spin[keep], kept_errors
+        )
 
     def _log_trace(self, x: np.ndarray, y: np.ndarray, offset: np.ndarray) -> None:
         """The driven trace, as static points coloured by their offset: the whole trace
@@ -524,18 +595,29 @@ class RunRecorder:
         )
         self._trace.append(len(x))
 
-    def send_marks(self, times_s: np.ndarray, points: Sequence[np.ndarray]) -> None:
+    def send_marks(self, times_s: np.ndarray, points: Sequence[np.ndarray] | np.ndarray) -> None:
         """The look-ahead / preview points a controller was given, one (n, 2) array of path
-        points per control instant, decimated to ``record_3d_hz``."""
+        points per control instant (or one (instants, n, 2) array), decimated to
+        ``record_3d_hz``."""
         if self.geometry is None or len(times_s) == 0:
             return
         times_s = np.asarray(times_s, dtype=float)
         slot = np.floor(times_s / self.frame_period_s + 1e-9)
         keep = np.concatenate([[slot[0] > self._last_mark], slot[1:] > slot[:-1]])
         self._last_mark = float(slot[-1])
-        kept = [np.asarray(points[i], dtype=float).reshape(-1, 2) for i in np.flatnonzero(keep)]
-        if not kept:
+        if not np.any(keep):
             return
+        if isinstance(points, np.ndarray) and points.ndim == 3:
+            kept = points[keep]  # a copy (boolean indexing)
+            xy = kept.reshape(-1, 2)
+            lengths = np.full(len(kept), kept.shape[1])
+        else:
+            ahead = [np.asarray(points[i], dtype=float).reshape(-1, 2) for i in keep.nonzero()[0]]
+            lengths = np.array([len(p) for p in ahead])
+            xy = np.concatenate(ahead) if lengths.sum() else np.zeros((0, 2))
+        self._calls.submit(self._send_marks_now, times_s[keep], xy, lengths)
+
+    def _send_marks_now(self, times_s: np.ndarray, xy: np.ndarray, lengths: np.ndarray) -> None:
         import pyarrow as pa
 
         rr = self._rr
@@ -546,8 +628,6 @@ class RunRecorder:
                 static=True,
             )
             self._marks_styled = True
-        lengths = np.array([len(p) for p in kept])
-        xy = np.concatenate(kept) if lengths.sum() else np.zeros((0, 2))
         xyz = np.column_stack([xy, np.full(len(xy), 0.01)])
         # a variable number of points per row: the positions column built as vector_rows
         # does, with offsets from the lengths
@@ -558,7 +638,7 @@ class RunRecorder:
         )
         self.rec.send_columns(
             "world/preview",
-            indexes=[rr.TimeColumn(TIMELINE, duration=times_s[keep])],
+            indexes=[rr.TimeColumn(TIMELINE, duration=times_s)],
             columns=[column],
         )
 
@@ -649,17 +729,29 @@ class RunRecorder:
             )
 
     def sync(self) -> None:
-        """Wait until everything sent so far is in the file (rerun encodes and writes in its
-        own threads), so a killed process leaves it readable."""
+        """Wait until everything sent so far is in the file (the recorder's worker hands it
+        to rerun, which encodes and writes in its own threads), so a killed process leaves
+        it readable."""
         if not self._closed:
+            self._calls.drain()
             self.rec.flush(timeout_sec=10.0)
 
     def close(self) -> None:
+        """Send everything still queued, write it and close the file. A failure of the
+        worker is raised after the file is closed with what reached it."""
         if self._closed:
             return
-        self.rec.flush()
-        self.rec.disconnect()
-        self._closed = True
+        failure = None
+        try:
+            self._calls.drain()
+        except Exception as err:
+            failure = err
+        finally:  # a second Ctrl-C while waiting still writes what reached rerun
+            self.rec.flush()
+            self.rec.disconnect()
+            self._closed = True
+        if failure is not None:
+            raise failure
 
 
 def _blueprint(geometry: VehicleGeometry | None):
