@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from concic.core import jit
 from concic.core.types import (
     PathErrors,
     Pose2D,
@@ -78,6 +79,30 @@ class Path:
         table = np.ascontiguousarray(np.vstack((self.s_m, *arrays, *tangents)), dtype=float)
         table.setflags(write=False)
         object.__setattr__(self, "_table", table)
+        self._bind_kernels()
+
+    def _bind_kernels(self) -> None:
+        """The per-step kernels (projection, evaluation), their one array argument, the node
+        table, checked once (``jit.trusted``): every other argument is a float or a bool,
+        made so where they are called."""
+        table, closed = self._table, self.closed
+        state_at = jit.trusted(kernels.state_at, table, closed, 0.0)
+        errors = jit.trusted(
+            kernels.tracking_errors, table, closed, 0.0, 0.0, 0.0, 0.0, False, 0.0, 0.0
+        )
+        object.__setattr__(self, "_state_at", state_at)
+        object.__setattr__(self, "_tracking_errors", errors)
+
+    # the bound kernels may be prebuilt functions, which do not pickle: bound again on load
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        state.pop("_state_at", None)
+        state.pop("_tracking_errors", None)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._bind_kernels()
 
     # --- evaluation ------------------------------------------------------------
     @property
@@ -98,7 +123,7 @@ class Path:
 
     def _state(self, s: float) -> tuple[float, float, float, float]:
         """x, y, unwrapped heading and curvature at arc length s (``kernels.state_at``)."""
-        return kernels.state_at(self._table, self.closed, float(s))
+        return self._state_at(self._table, self.closed, float(s))
 
     def states(self, s: np.ndarray) -> np.ndarray:
         """(len(s), 4): x, y, unwrapped heading and curvature at each arc length."""
@@ -171,7 +196,7 @@ class Path:
     ) -> PathErrors:
         """``errors`` of the pose (x_m, y_m, yaw_rad), without building a ``Pose2D``."""
         has_hint = s_hint is not None
-        s, offset, heading_error, kappa, heading = kernels.tracking_errors(
+        s, offset, heading_error, kappa, heading = self._tracking_errors(
             self._table,
             self.closed,
             self._max_spacing,
