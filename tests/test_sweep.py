@@ -10,29 +10,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _scenarios import SWEEP_BASE as BASE
 
 from concic.cli import main
 from concic.core.errors import InputError
-
-BASE = """
-name = "base"
-plant = "kinematic"
-[vehicle]
-preset = "tricycle"
-[path]
-shape = "line"
-length_m = 30.0
-[speed]
-speed_mps = 1.0
-[initial]
-offset_m = 0.1
-[controller]
-name = "proportional"
-[simulation]
-duration_s = {duration}
-physics_dt_s = 0.002
-control_dt_s = 0.02
-"""
 
 
 def write(tmp_path: Path, text: str, name: str = "sweep.toml") -> Path:

@@ -9,6 +9,7 @@ import re
 from pathlib import Path
 
 import pytest
+from _scenarios import SWEEP_BASE
 
 from concic.core.errors import InputError
 from concic.run.chunking import Chunking
@@ -129,27 +130,6 @@ def test_one_worker_reports_outcomes_in_submission_order() -> None:
 # --- a sweep: the table does not depend on the chunking -------------------------------------
 
 
-BASE = """
-name = "base"
-plant = "kinematic"
-[vehicle]
-preset = "tricycle"
-[path]
-shape = "line"
-length_m = 30.0
-[speed]
-speed_mps = 1.0
-[initial]
-offset_m = 0.1
-[controller]
-name = "proportional"
-[simulation]
-duration_s = 1.5
-physics_dt_s = 0.002
-control_dt_s = 0.02
-"""
-
-
 def test_chunked_sweep_rows_are_the_runs_own_whatever_the_chunking(tmp_path: Path) -> None:
     """Eight runs in chunks of three on two workers, the chunk of runs 3-5 holding a completed
     run and two that diverge (a NaN steering command at 1 s): each row is what running its
@@ -159,7 +139,7 @@ def test_chunked_sweep_rows_are_the_runs_own_whatever_the_chunking(tmp_path: Pat
     from concic.run.sweep import expand, load_sweep
     from concic.run.sweep_run import run_one, run_sweep
 
-    (tmp_path / "base.toml").write_text(BASE)
+    (tmp_path / "base.toml").write_text(SWEEP_BASE.format(duration=1.5))
     sweep_file = tmp_path / "sweep.toml"
     sweep_file.write_text(
         'scenario = "base.toml"\n[parameters]\n'
