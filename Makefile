@@ -32,7 +32,7 @@ test: lint kernels
 # the editable install built the kernels ahead of time (setup.py); after an edit below a
 # kernel they would run on numba's JIT instead: rebuild them in place first (~40 s)
 kernels: $(STAMP)
-	$(PY) -m concic.core.aot_build --if-stale concic
+	$(PY) -m concic.core.aot_build --if-stale
 
 # ruff, then the layer contracts (.importlinter) on the installed layout, staged in a temporary
 # folder: grimp reads packages from the filesystem and cannot see setuptools' package-dir

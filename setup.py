@@ -60,8 +60,10 @@ class BuildKernels(build_ext):
         )
         if done.returncode != 0:
             raise CompileError(f"building the kernels ahead of time failed:\n{done.stderr}")
-        (built,) = out.glob("_kernels_aot.*")
-        shutil.copyfile(built, target)
+        built = list(out.glob("_kernels_aot.*"))
+        if len(built) != 1:
+            raise CompileError(f"the kernel build left {len(built)} extensions, not one: {built}")
+        shutil.copyfile(built[0], target)
 
 
 setup(

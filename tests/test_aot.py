@@ -158,7 +158,12 @@ def test_the_argument_check_follows_the_signature():
     good = (c, 2, c[0], True, 1.0)
     assert accepts(good)
     assert accepts((c, np.int64(2), c[:, 1], 0, 1))  # '[:]' takes any strides, b1 any truth
+    frozen = c.copy()
+    frozen.setflags(write=False)
     for bad in (
+        (frozen, 2, c[0], True, 1.0),  # the prebuilt code could write into it
+        (c, 2, c[0], True, "1.0"),  # the number protocol would read a string as a number
+        (c, 2, c[0], True, None),
         (c.T, 2, c[0], True, 1.0),  # not C-contiguous
         (c.astype(np.float32), 2, c[0], True, 1.0),
         (c[0], 2, c[0], True, 1.0),  # one dimension short
@@ -167,10 +172,60 @@ def test_the_argument_check_follows_the_signature():
         (c, 2, c[0], True),  # one argument short
     ):
         assert not accepts(bad)
+    # a const array is one the kernel only reads (the build compiles it read-only)
+    assert jit.signature_checker("const f8[:, ::1], f8")((frozen, 1.0))
     with pytest.raises(ValueError, match="dimensions"):
         jit.signature_checker("f8[::1, :]")
+    with pytest.raises(ValueError, match="only arrays"):
+        jit.signature_checker("const f8")
+    with pytest.raises(TypeError, match="compiler options"):
+        jit.kernel(aot="f8", fastmath=True)
     with pytest.raises(ValueError, match="use f8"):
         jit.kernel(aot="double")
+
+
+def test_calls_the_prebuilt_code_cannot_take_go_to_the_jit_and_are_refused_or_answered_as_there():
+    table, closed = _tables()[0]
+    out = np.full((3, 4), 7.0)
+    out.setflags(write=False)
+    with pytest.raises(Exception, match=r"readonly|read-only"):  # numba's typing error
+        kernels.states_at(table, closed, np.array([0.1, 0.2, 0.3]), out)
+    assert np.all(out == 7.0)  # the prebuilt code would have written the states into it
+    with pytest.raises(Exception, match=r"unicode|string|str"):
+        kernels.state_at(table, closed, "3.0")
+    assert kernels.state_at(table, closed, s=3.0) == kernels.state_at(table, closed, 3.0)
+
+
+def test_plants_refuse_an_output_array_the_prebuilt_loop_could_not_write_safely():
+    from concic.core.errors import InputError
+
+    for kind in ("nonlinear3", "mujoco"):
+        plant = make_plant(kind, PRESETS["concic3"], 0.001)
+        plant.reset(Pose2D(), 1.0)
+        width = len(plant.signal_names) if kind == "mujoco" else rk4.N_SIGNALS
+        frozen = np.zeros((3, width))
+        frozen.setflags(write=False)
+        with pytest.raises(InputError, match="out"):
+            plant.step(SteerCommand(0.0, speed_mps=1.0), 3, frozen)
+        assert not frozen.any()
+        with pytest.raises(InputError, match="n_steps"):
+            plant.step(SteerCommand(0.0, speed_mps=1.0), 2.7)
+
+
+def test_a_pickled_mujoco_plant_steps_its_own_data_as_the_original_does():
+    from concic.plants.mujoco.plant import MujocoPlant
+
+    plant = MujocoPlant(PRESETS["concic3"], 0.001)
+    plant.reset(Pose2D(0.0, 0.2, 0.0), 1.0)
+    plant.step(SteerCommand(0.1, speed_mps=1.0), 50)
+    twin = pickle.loads(pickle.dumps(plant))
+    rows = []
+    for p in (plant, twin):
+        out = np.empty((100, len(p.signal_names)))
+        p.step(SteerCommand(-0.05, speed_mps=1.2), 100, out)
+        rows.append(out)
+    assert np.array_equal(rows[0], rows[1])
+    assert twin.data is not plant.data and twin._run_args[3] != plant._run_args[3]
 
 
 def test_a_prebuilt_kernel_pickles_by_reference_and_says_what_it_is():

@@ -23,7 +23,7 @@ import tempfile
 import warnings
 from pathlib import Path
 
-from concic.core.jit import AOT_MODULE, export_name, stamp_number
+from concic.core.jit import AOT_MODULE, export_name, parse_argument, split_signature, stamp_number
 
 # every module with @kernel(aot=...) functions (tests/test_aot.py checks the list is whole)
 KERNEL_MODULES = (
@@ -50,6 +50,17 @@ def exported_kernels(module_name: str) -> list[tuple[str, object]]:
     return found
 
 
+def _argument_types(signature: str, sigutils) -> tuple:
+    """numba's types for ``signature``; a ``const`` array read-only, so a kernel writing into
+    it fails to compile here instead of writing into a caller's read-only data."""
+    parsed = [parse_argument(arg) for arg in split_signature(signature)]
+    argtypes, _ = sigutils.normalize_signature(f"void({', '.join(text for text, _ in parsed)})")
+    return tuple(
+        t.copy(readonly=True) if const else t
+        for t, (_, const) in zip(argtypes, parsed, strict=True)
+    )
+
+
 def build(output_dir: Path) -> Path:
     """Compile every exported kernel into ``output_dir``; returns the extension's path."""
     if os.environ.get("CONCIC_JIT") != "1":
@@ -64,7 +75,7 @@ def build(output_dir: Path) -> Path:
         value = stamp_number(module_name)
         cc.export(export_name(module_name, "stamp"), "i8()")(eval(f"lambda: {value}"))
         for name, dispatcher in exported_kernels(module_name):
-            argtypes, _ = sigutils.normalize_signature(f"void({dispatcher.aot_signature})")
+            argtypes = _argument_types(dispatcher.aot_signature, sigutils)
             # the return type numba infers for these arguments, exactly as the JIT would
             dispatcher.compile(argtypes)
             signature = dispatcher.overloads[argtypes].signature
@@ -85,8 +96,13 @@ def build(output_dir: Path) -> Path:
 def main(argv: list[str]) -> int:
     if_stale = argv[:1] == ["--if-stale"]
     args = argv[1:] if if_stale else argv
+    if if_stale and not args:
+        # where this process's concic loads its extension from (a source tree's concic/)
+        import concic
+
+        args = [str(Path(concic.__file__).parent)]
     if len(args) != 1:
-        print("usage: python -m concic.core.aot_build [--if-stale] OUTPUT_DIR", file=sys.stderr)
+        print("usage: python -m concic.core.aot_build OUTPUT_DIR | --if-stale", file=sys.stderr)
         return 2
     out = Path(args[0])
     if if_stale:

@@ -223,30 +223,51 @@ def split_signature(signature: str) -> list[str]:
     return args
 
 
+def parse_argument(arg: str) -> tuple[str, bool]:
+    """(numba's type text, read-only) of one signature argument: ``const`` before an array
+    marks one the kernel only reads (the build compiles it read-only, so a write to it is a
+    compile error, and the check then accepts a read-only array there)."""
+    text = arg.strip()
+    const = text.startswith("const ")
+    return (text[len("const ") :].strip() if const else text), const
+
+
 def _condition(i: int, arg: str, env: dict[str, Any]) -> str:
     """Python test that argument ``a<i>`` matches ``arg`` (unboxable by the prebuilt code)."""
-    match = _ARG.match(arg.replace(" ", ""))
+    text, const = parse_argument(arg)
+    match = _ARG.match(text.replace(" ", ""))
     code = match and match["dtype"]
     if code is None or (code not in _DTYPES and code != "b1"):
         raise ValueError(f"kernel signature argument {arg!r}: use f8, f4, i8, i4, u1, b1 or arrays")
     a = f"a{i}"
     if match["dims"] is None:
-        # floats and bools unbox from any number; an integer argument must be one (a float
-        # would be truncated where the JIT would compile a float version)
-        return f"isinstance({a}, _integral)" if code[0] in "iu" else "True"
+        if const:
+            raise ValueError(f"kernel signature argument {arg!r}: only arrays can be const")
+        # the prebuilt code converts scalars with the number protocol: only numbers get there
+        # (a string or None goes to the JIT, which refuses it by name), and an integer
+        # argument must be an integer (a float would be truncated where the JIT would
+        # compile a float version)
+        return f"isinstance({a}, _integral)" if code[0] in "iu" else f"isinstance({a}, _real)"
     dims = match["dims"].split(",")
     if not all(d in (":", "::1") for d in dims) or "::1" in dims[:-1] or code == "b1":
         raise ValueError(f"kernel signature argument {arg!r}: dimensions are ':' or a last '::1'")
     env[f"d{i}"] = np.dtype(_DTYPES[code])
     dtype = f"({a}.dtype is d{i} or {a}.dtype == d{i})"  # `is` first: builtin dtypes are shared
     test = f"type({a}) is _ndarray and {dtype} and {a}.ndim == {len(dims)}"
-    return test + (f" and {a}.flags.c_contiguous" if dims[-1] == "::1" else "")
+    if dims[-1] == "::1":
+        test += f" and {a}.flags.c_contiguous"
+    # the prebuilt code would write into a read-only array (numba's JIT refuses to compile it)
+    return test if const else test + f" and {a}.flags.writeable"
 
 
 def signature_checker(signature: str) -> Callable[[tuple], bool]:
     """A function telling whether an argument tuple matches ``signature`` (numba's syntax)."""
     args = split_signature(signature)
-    env: dict[str, Any] = {"_ndarray": np.ndarray, "_integral": (int, np.integer)}
+    env: dict[str, Any] = {
+        "_ndarray": np.ndarray,
+        "_integral": (int, np.integer),
+        "_real": (int, float, np.integer, np.floating),
+    }
     conditions = [_condition(i, arg, env) for i, arg in enumerate(args)]
     names = ", ".join(f"a{i}" for i in range(len(args))) + ("," if len(args) == 1 else "")
     # generated once per kernel, as dataclasses generates __init__: one expression is several
@@ -281,10 +302,10 @@ class AotKernel:
         self._accepts = signature_checker(signature) if export is not None else None
         self._dispatcher: Any = None
 
-    def __call__(self, *args: Any) -> Any:
-        if self._export is not None and self._accepts(args):
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        if self._export is not None and not kwargs and self._accepts(args):
             return self._export(*args)
-        return self.dispatcher(*args)
+        return self.dispatcher(*args, **kwargs)
 
     @property
     def prebuilt(self) -> Callable | None:
@@ -331,6 +352,8 @@ def kernel(fn: Callable | None = None, /, *, aot: str | None = None, **options: 
         raise TypeError("kernel() always caches (with its dependency stamp): drop `cache`")
     if aot is not None:
         signature_checker(aot)  # a malformed signature fails where it is written
+        if options:  # pycc compiles with its own flags: an option would be dropped silently
+            raise TypeError(f"kernel(aot=...) takes no compiler options, got {sorted(options)}")
 
     def wrap(f: Callable) -> Any:
         exports = _aot_exports(f.__module__)

@@ -29,7 +29,7 @@ def _normalise(closed, length, s):
     return s
 
 
-@kernel(aot="f8[:, ::1], b1, f8")
+@kernel(aot="const f8[:, ::1], b1, f8")
 def state_at(table, closed, s):
     """(x, y, unwrapped heading, curvature) at arc length s."""
     n = table.shape[1]
@@ -64,7 +64,7 @@ def state_at(table, closed, s):
     return x, y, th, (1.0 - u) * k0 + u * k1
 
 
-@kernel(aot="f8[:, ::1], b1, f8[::1], f8[:, ::1]")
+@kernel(aot="const f8[:, ::1], b1, f8[::1], f8[:, ::1]")
 def states_at(table, closed, s, out):
     """``state_at`` for each s into out (len(s), 4)."""
     for j in range(s.shape[0]):
@@ -75,7 +75,7 @@ def states_at(table, closed, s, out):
         out[j, 3] = k
 
 
-@kernel(aot="f8[:, ::1], b1, f8, f8, f8[::1], f8[::1]")
+@kernel(aot="const f8[:, ::1], b1, f8, f8, f8[::1], f8[::1]")
 def weighted_curvature(table, closed, s0, step, nodes, weights):
     """sum_j w_j kappa(s0 - step x_j), summed in order (a Gauss-Laguerre trim)."""
     total = 0.0
@@ -125,7 +125,7 @@ def _nearest_node(table, closed, max_spacing, x_m, y_m, has_hint, hint, window_m
     return _nearest_in(table, max(tail_start, head_end), n, x_m, y_m, best, d2)[0]
 
 
-@kernel(aot="f8[:, ::1], b1, f8, f8, f8, b1, f8, f8")
+@kernel(aot="const f8[:, ::1], b1, f8, f8, f8, b1, f8, f8")
 def project(table, closed, max_spacing, x_m, y_m, has_hint, hint_s, window_m):
     """Arc length of the path point nearest (x, y); ``Path.project``'s search and Newton."""
     n = table.shape[1]
@@ -174,7 +174,7 @@ def _remainder(x, y):
     return r
 
 
-@kernel(aot="f8[:, ::1], b1, f8, f8, f8, b1, f8, f8")
+@kernel(aot="const f8[:, ::1], b1, f8, f8, f8, b1, f8, f8")
 def errors_at(table, closed, max_spacing, x_m, y_m, has_hint, hint_s, window_m):
     """(s, offset, unwrapped path heading, curvature) of the point (x, y): ``Path.errors``."""
     s = project(table, closed, max_spacing, x_m, y_m, has_hint, hint_s, window_m)
@@ -194,7 +194,7 @@ def _wrap(angle):
     return math.pi if r == -math.pi else r
 
 
-@kernel(aot="f8[:, ::1], b1, f8, f8, f8, f8, b1, f8, f8")
+@kernel(aot="const f8[:, ::1], b1, f8, f8, f8, f8, b1, f8, f8")
 def tracking_errors(table, closed, max_spacing, x_m, y_m, yaw_rad, has_hint, hint_s, window_m):
     """(s, offset, wrapped heading error, curvature, wrapped path heading) of a pose: the
     whole of ``Path.errors`` in one call (the closed loop asks once per control step)."""
@@ -204,7 +204,7 @@ def tracking_errors(table, closed, max_spacing, x_m, y_m, yaw_rad, has_hint, hin
     return s, offset, _wrap(yaw_rad - th), kappa, _wrap(th)
 
 
-@kernel(aot="f8[:, ::1], b1, f8[::1], f8[::1], f8[::1], f8[::1], f8[:, ::1]")
+@kernel(aot="const f8[:, ::1], b1, f8[::1], f8[::1], f8[::1], f8[::1], f8[:, ::1]")
 def project_rows(table, closed, x, y, yaw, s_hint, out):
     """(s, e_d, e_theta, kappa) of many poses into out (4, n): up to five Newton steps from
     each row's hint (the last control instant's arc length), so every row stays on its

@@ -231,6 +231,8 @@ class AnalyticPlant:
     ) -> VehicleState:
         # The closed loop calls this once per control step: the compiled path keeps its
         # Python to a few attribute reads around one kernel call (issue 11: <= 2.5 us).
+        if not (isinstance(n_steps, int | np.integer) and n_steps >= 1):
+            raise InputError("plant", "n_steps", f"must be an integer >= 1, got {n_steps!r}")
         if not self.compiled or self._z is None:
             return self._step_ivp(command, n_steps, out, self._solver)
         if command is not self._command:
@@ -244,10 +246,17 @@ class AnalyticPlant:
             return self._step_ivp(command, n_steps, out, {**self._solver, "method": "LSODA"})
         if out is None:
             rows = self._no_out
-        elif type(out) is np.ndarray and out.dtype == np.float64 and out.ndim == 2:
+        elif (
+            type(out) is np.ndarray
+            and out.dtype == np.float64
+            and out.ndim == 2
+            and out.flags.writeable
+        ):
             rows = out
         else:
-            raise InputError("plant.step", "out", f"must be a 2-D float64 array, got {out!r:.60}")
+            raise InputError(
+                "plant.step", "out", f"must be a writeable 2-D float64 array, got {out!r:.60}"
+            )
         done, status = self._run(self._buf, self._work, rows, n_steps)
         self._steps += done
         if status:

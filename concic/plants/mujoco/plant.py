@@ -511,20 +511,36 @@ class MujocoPlant:
         self._wheel_names = tuple(w.name for w in vehicle.wheels())
         self._signal_names = signal_names(self._wheel_names)
         self._build_tables(tyre_forces, speed_loop_bandwidth_radps, wheel_speed_bandwidth_radps)
-        # live views of mjData's warning counters (the bindings' strided arrays)
-        self._warn = self.data.warning.number
-        self._warn_info = self.data.warning.lastinfo
         self._wout = np.zeros((len(self._wheel_names), ty.N_OCOLS))
         self._empty_out = np.zeros((1, len(self._signal_names)))
         self._row = np.empty(N_BODY_SIGNALS)
         self._spin_dofs = self._itab[:, ty.I_SPIN_DOF].copy()
         self._steps = 0
+        self._bind_loop()
+        self.reset(Pose2D(), 0.0)
+
+    def _bind_loop(self) -> None:
+        """What every step hands the step loop: live views of this plant's mjData and its
+        address, and the loop with its fixed arguments checked once (jit.trusted); step()
+        checks the one that changes, out."""
+        # live views of mjData's warning counters (the bindings' strided arrays)
+        self._warn = self.data.warning.number
+        self._warn_info = self.data.warning.lastinfo
         self._python_args, self._run_args = self._loop_arguments()
-        # the step loop with its fixed arguments checked once (jit.trusted); step() checks
-        # the one that changes, out
         fixed = self._run_args
         self._run_fn = jit.trusted(_run, 1, *fixed, self._empty_out, False) if fixed else None
-        self.reset(Pose2D(), 0.0)
+
+    # A copy or pickle gets its own mjData: the views, the addresses and the bound loop are
+    # the original's, so they are bound again (a prebuilt loop function does not pickle).
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        for name in ("_warn", "_warn_info", "_python_args", "_run_args", "_run_fn"):
+            state.pop(name, None)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._bind_loop()
 
     def _loop_arguments(self) -> tuple[tuple, tuple]:
         """What every step hands the Python step loop and the compiled one (empty where it
@@ -704,8 +720,10 @@ class MujocoPlant:
                 "out",
                 f"must have shape ({n_steps}, {len(self._signal_names)}), got {out.shape}",
             )
-        if write and not (type(out) is np.ndarray and out.dtype == np.float64):
-            raise InputError("plant", "out", f"must be a float64 numpy array, got {out!r:.60}")
+        if write and not (
+            type(out) is np.ndarray and out.dtype == np.float64 and out.flags.writeable
+        ):
+            raise InputError("plant", "out", f"must be a writeable float64 array, got {out!r:.60}")
         t0 = self.time_s
         target = out if write else self._empty_out
         if self.compiled_loop:
