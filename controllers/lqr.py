@@ -126,17 +126,33 @@ class SpeedSchedule:
 
     def law(self, speed_mps: float, x: list[float], k_state: float, k_input: float) -> list[float]:
         """u = u_ff k_input - K (x - x_ff k_state) at the design interpolated at speed_mps:
-        ``at`` and the law (7.35) in one pass over floats."""
-        _, row = self._row(speed_mps)
+        ``at`` and the law (7.35) in one pass over floats, each design value interpolated
+        where it is used (the same expression as ``_row``'s, so the same numbers)."""
+        grid = self._grid
         n_gain, n_state, (n_in, n_x) = self._cuts
-        dx = [xj - row[n_gain + j] * k_state for j, xj in enumerate(x)]
+        if len(grid) == 1:
+            row = self._rows[0]
+            dx = [xj - row[n_gain + j] * k_state for j, xj in enumerate(x)]
+            u = []
+            for i in range(n_in):
+                feedback = 0.0
+                base = i * n_x
+                for j in range(n_x):
+                    feedback += row[base + j] * dx[j]
+                u.append(row[n_state + i] * k_input - feedback)
+            return u
+        v = min(max(float(speed_mps), grid[0]), grid[-1])
+        i = min(max(bisect.bisect_right(grid, v) - 1, 0), len(grid) - 2)
+        w = (v - grid[i]) / (grid[i + 1] - grid[i])
+        lo, hi, stay = self._rows[i], self._rows[i + 1], 1.0 - w
+        dx = [xj - (stay * lo[n_gain + j] + w * hi[n_gain + j]) * k_state for j, xj in enumerate(x)]
         u = []
-        for i in range(n_in):
+        for m in range(n_in):
             feedback = 0.0
-            base = i * n_x
+            base = m * n_x
             for j in range(n_x):
-                feedback += row[base + j] * dx[j]
-            u.append(row[n_state + i] * k_input - feedback)
+                feedback += (stay * lo[base + j] + w * hi[base + j]) * dx[j]
+            u.append((stay * lo[n_state + m] + w * hi[n_state + m]) * k_input - feedback)
         return u
 
 
