@@ -104,16 +104,23 @@ class SpeedSchedule:
         """The speed clamped to the design grid (the speed a design is read at)."""
         return min(max(float(speed_mps), self._grid[0]), self._grid[-1])
 
-    def _row(self, speed_mps: float) -> tuple[float, list[float]]:
-        """The clamped speed and the design row interpolated at it."""
+    def _bracket(self, speed_mps: float) -> tuple[float, list[float], list[float], float]:
+        """The clamped speed, the design rows either side of it and its weight w on the upper
+        one (a single design: that row twice, w = 0)."""
         grid = self._grid
         v = self.clamp(speed_mps)
         if len(grid) == 1:
-            return v, self._rows[0]
+            return v, self._rows[0], self._rows[0], 0.0
         i = bisect.bisect_right(grid, v) - 1
         i = min(max(i, 0), len(grid) - 2)
-        w = (v - grid[i]) / (grid[i + 1] - grid[i])
-        lo, hi, stay = self._rows[i], self._rows[i + 1], 1.0 - w
+        return v, self._rows[i], self._rows[i + 1], (v - grid[i]) / (grid[i + 1] - grid[i])
+
+    def _row(self, speed_mps: float) -> tuple[float, list[float]]:
+        """The clamped speed and the design row interpolated at it."""
+        v, lo, hi, w = self._bracket(speed_mps)
+        if lo is hi:
+            return v, lo
+        stay = 1.0 - w
         return v, [stay * a + w * b for a, b in zip(lo, hi)]  # noqa: B905 (rows of one table)
 
     def at(self, speed_mps: float) -> GainPoint:
@@ -127,32 +134,18 @@ class SpeedSchedule:
     def law(self, speed_mps: float, x: list[float], k_state: float, k_input: float) -> list[float]:
         """u = u_ff k_input - K (x - x_ff k_state) at the design interpolated at speed_mps:
         ``at`` and the law (7.35) in one pass over floats, each design value interpolated
-        where it is used (the same expression as ``_row``'s, so the same numbers)."""
-        grid = self._grid
+        where it is used (``_row``'s expression, so the same numbers for finite designs)."""
+        _, lo, hi, w = self._bracket(speed_mps)
+        stay = 1.0 - w
         n_gain, n_state, (n_in, n_x) = self._cuts
-        if len(grid) == 1:
-            row = self._rows[0]
-            dx = [xj - row[n_gain + j] * k_state for j, xj in enumerate(x)]
-            u = []
-            for i in range(n_in):
-                feedback = 0.0
-                base = i * n_x
-                for j in range(n_x):
-                    feedback += row[base + j] * dx[j]
-                u.append(row[n_state + i] * k_input - feedback)
-            return u
-        v = min(max(float(speed_mps), grid[0]), grid[-1])
-        i = min(max(bisect.bisect_right(grid, v) - 1, 0), len(grid) - 2)
-        w = (v - grid[i]) / (grid[i + 1] - grid[i])
-        lo, hi, stay = self._rows[i], self._rows[i + 1], 1.0 - w
         dx = [xj - (stay * lo[n_gain + j] + w * hi[n_gain + j]) * k_state for j, xj in enumerate(x)]
         u = []
-        for m in range(n_in):
+        for i in range(n_in):
             feedback = 0.0
-            base = m * n_x
+            base = i * n_x
             for j in range(n_x):
                 feedback += (stay * lo[base + j] + w * hi[base + j]) * dx[j]
-            u.append((stay * lo[n_state + m] + w * hi[n_state + m]) * k_input - feedback)
+            u.append((stay * lo[n_state + i] + w * hi[n_state + i]) * k_input - feedback)
         return u
 
 
