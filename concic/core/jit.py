@@ -296,7 +296,6 @@ class AotKernel:
     ) -> None:
         functools.update_wrapper(self, py_func)
         self.py_func = py_func
-        self.signature = signature
         self._options = options
         self._export = export
         self._accepts = signature_checker(signature) if export is not None else None

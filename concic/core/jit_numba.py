@@ -20,9 +20,6 @@ from numba.extending import intrinsic, typeof_impl
 
 from concic.core.jit import AotKernel, dependency_stamp
 
-# False under NUMBA_DISABLE_JIT: kernels are then plain Python
-JIT_ENABLED = not numba.config.DISABLE_JIT
-
 
 class _StampedLocator(caching._CacheLocator):
     """numba's own locator for the function, with the dependency stamp added to its stamp."""
