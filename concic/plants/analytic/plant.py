@@ -68,6 +68,7 @@ from concic.dynamics import linear as lin
 from concic.dynamics import nonlinear as nl
 from concic.plants.analytic import kinematic_rk4, linear_zoh, rk4
 from concic.plants.commands import drive_torques
+from concic.plants.step_arguments import check_n_steps, check_signal_rows
 from concic.vehicles import Axle, Layout, Vehicle
 
 AXLE_WHEELS = ("front", "rear")
@@ -231,8 +232,7 @@ class AnalyticPlant:
     ) -> VehicleState:
         # The closed loop calls this once per control step: the compiled path keeps its
         # Python to a few attribute reads around one kernel call (issue 11: <= 2.5 us).
-        if not (isinstance(n_steps, int | np.integer) and n_steps >= 1):
-            raise InputError("plant", "n_steps", f"must be an integer >= 1, got {n_steps!r}")
+        check_n_steps(n_steps)
         if not self.compiled or self._z is None:
             return self._step_ivp(command, n_steps, out, self._solver)
         if command is not self._command:
@@ -246,17 +246,9 @@ class AnalyticPlant:
             return self._step_ivp(command, n_steps, out, {**self._solver, "method": "LSODA"})
         if out is None:
             rows = self._no_out
-        elif (
-            type(out) is np.ndarray
-            and out.dtype == np.float64
-            and out.ndim == 2
-            and out.flags.writeable
-        ):
-            rows = out
         else:
-            raise InputError(
-                "plant.step", "out", f"must be a writeable 2-D float64 array, got {out!r:.60}"
-            )
+            check_signal_rows(out)
+            rows = out
         done, status = self._run(self._buf, self._work, rows, n_steps)
         self._steps += done
         if status:

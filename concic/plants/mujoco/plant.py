@@ -68,6 +68,7 @@ from concic.dynamics import tyres as tl
 from concic.plants.commands import drive_torques
 from concic.plants.mujoco import tyres as ty
 from concic.plants.mujoco.model import compile_model, max_drive_torque_nm
+from concic.plants.step_arguments import check_n_steps, check_signal_rows
 from concic.vehicles import Axle, Layout, Vehicle
 
 
@@ -710,20 +711,17 @@ class MujocoPlant:
     def step(
         self, command: Command, n_steps: int = 1, out: np.ndarray | None = None
     ) -> VehicleState:
-        if not (isinstance(n_steps, int | np.integer) and n_steps >= 1):
-            raise InputError("plant", "n_steps", f"must be an integer >= 1, got {n_steps!r}")
+        check_n_steps(n_steps)
         self._set_command(command)
         write = out is not None
+        if write:
+            check_signal_rows(out)
         if write and out.shape != (n_steps, len(self._signal_names)):
             raise InputError(
                 "plant",
                 "out",
                 f"must have shape ({n_steps}, {len(self._signal_names)}), got {out.shape}",
             )
-        if write and not (
-            type(out) is np.ndarray and out.dtype == np.float64 and out.flags.writeable
-        ):
-            raise InputError("plant", "out", f"must be a writeable float64 array, got {out!r:.60}")
         t0 = self.time_s
         target = out if write else self._empty_out
         if self.compiled_loop:
