@@ -8,17 +8,13 @@ these tests also check that the build this suite runs on is whole and fresh.
 from __future__ import annotations
 
 import importlib
-import json
-import os
 import pickle
 import re
-import subprocess
-import sys
-import textwrap
 from pathlib import Path
 
 import numpy as np
 import pytest
+from _processes import run_child
 
 import concic
 from concic.core import jit
@@ -32,19 +28,6 @@ from concic.plants.analytic import rk4
 from concic.vehicles import PRESETS
 
 PACKAGE = Path(concic.__file__).resolve().parent
-
-
-def _child(code: str, cwd: Path, **env_set: str) -> dict:
-    done = subprocess.run(
-        [sys.executable, "-c", textwrap.dedent(code)],
-        cwd=cwd,
-        env={**os.environ, **env_set},
-        capture_output=True,
-        text=True,
-        check=False,
-    )
-    assert done.returncode == 0, done.stderr
-    return json.loads(done.stdout.strip().splitlines()[-1])
 
 
 def _exported(module_name: str) -> list[jit.AotKernel]:
@@ -235,7 +218,7 @@ def test_a_prebuilt_kernel_pickles_by_reference_and_says_what_it_is():
 
 
 def test_a_run_in_a_fresh_process_loads_no_compiler(tmp_path):
-    seen = _child(
+    seen = run_child(
         """
         import json, sys
         from concic.core.resources import scenarios_dir
@@ -275,7 +258,7 @@ def test_a_module_edited_since_the_build_compiles_its_source_and_calls_the_prebu
                           "tyres": type(tyres.wheel_forces).__name__,
                           "rows": out.tolist()}))
     """
-    seen = _child(probe, tmp_path)
+    seen = run_child(probe, tmp_path)
     assert seen["run"] == "CPUDispatcher" and seen["tyres"] == "AotKernel"
     from concic.plants.mujoco.plant import MujocoPlant
 

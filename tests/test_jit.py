@@ -6,36 +6,16 @@ processes: within one, numba keeps what it compiled in memory.
 
 from __future__ import annotations
 
-import json
-import os
 import re
-import subprocess
-import sys
-import textwrap
 from pathlib import Path
 
 import pytest
+from _processes import run_child
 
 import concic
 from concic.core.jit import dependency_files, kernel
 
 REPO = Path(__file__).resolve().parents[1]
-
-
-def _child(code: str, cwd: Path, extra_path: Path | None = None, **env_set: str) -> dict:
-    env = {**os.environ, **env_set}
-    if extra_path is not None:
-        env["PYTHONPATH"] = os.pathsep.join([str(extra_path), env.get("PYTHONPATH", "")])
-    done = subprocess.run(
-        [sys.executable, "-c", textwrap.dedent(code)],
-        cwd=cwd,
-        env=env,
-        capture_output=True,
-        text=True,
-        check=False,
-    )
-    assert done.returncode == 0, done.stderr
-    return json.loads(done.stdout.strip().splitlines()[-1])
 
 
 def _write_package(root: Path, callee_body: str, scale: str) -> None:
@@ -72,18 +52,18 @@ _PROBE = """
 
 def test_an_edit_in_a_file_below_the_kernel_invalidates_its_cache(tmp_path):
     _write_package(tmp_path, "x * SCALE", "1.0")
-    first = _child(_PROBE, tmp_path, tmp_path)
+    first = run_child(_PROBE, tmp_path, tmp_path)
     assert first == {"value": 3.0, "hits": 0, "misses": 1}  # compiled, saved
-    second = _child(_PROBE, tmp_path, tmp_path)
+    second = run_child(_PROBE, tmp_path, tmp_path)
     assert second == {"value": 3.0, "hits": 1, "misses": 0}  # loaded from disk
     # the callee's code changes (its file only: the caller's file is untouched)
     _write_package(tmp_path, "x * SCALE * 10.0", "1.0")
-    assert _child(_PROBE, tmp_path, tmp_path)["value"] == 21.0
+    assert run_child(_PROBE, tmp_path, tmp_path)["value"] == 21.0
     # a constant two imports down changes (frozen into the caller's machine code)
     _write_package(tmp_path, "x * SCALE * 10.0", "0.5")
-    third = _child(_PROBE, tmp_path, tmp_path)
+    third = run_child(_PROBE, tmp_path, tmp_path)
     assert third["value"] == 11.0 and third["misses"] == 1
-    assert _child(_PROBE, tmp_path, tmp_path) == {"value": 11.0, "hits": 1, "misses": 0}
+    assert run_child(_PROBE, tmp_path, tmp_path) == {"value": 11.0, "hits": 1, "misses": 0}
 
 
 def test_the_mujoco_loop_and_path_kernels_load_from_the_cache_in_a_fresh_process(tmp_path):
@@ -116,9 +96,9 @@ def test_the_mujoco_loop_and_path_kernels_load_from_the_cache_in_a_fresh_process
         }))
     """
     # compiles and saves whatever is not cached yet
-    warm = _child(probe, tmp_path, CONCIC_JIT="1")
+    warm = run_child(probe, tmp_path, CONCIC_JIT="1")
     assert warm["compiled_loop"]
-    fresh = _child(probe, tmp_path, CONCIC_JIT="1")
+    fresh = run_child(probe, tmp_path, CONCIC_JIT="1")
     assert fresh["run_hits"] >= 1
     assert fresh["misses"] == []
     assert "concic.plants.mujoco.plant._run" in fresh["used"]

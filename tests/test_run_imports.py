@@ -5,29 +5,14 @@ Fresh interpreters, since this test process has imported everything already.
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
-import textwrap
 from importlib.metadata import version
 
 import pytest
-
-
-def _child(code: str, cwd) -> dict:
-    done = subprocess.run(
-        [sys.executable, "-c", textwrap.dedent(code)],
-        cwd=cwd,
-        capture_output=True,
-        text=True,
-        check=False,
-    )
-    assert done.returncode == 0, done.stderr
-    return json.loads(done.stdout.strip().splitlines()[-1])
+from _processes import run_child
 
 
 def test_import_concic_looks_the_version_up_only_when_asked(tmp_path):
-    seen = _child(
+    seen = run_child(
         """
         import json, sys
         import concic
@@ -49,7 +34,7 @@ def test_import_concic_looks_the_version_up_only_when_asked(tmp_path):
 
 def test_a_run_without_recording_or_figures_imports_no_plotting_recording_or_control(tmp_path):
     """python-control, matplotlib, rerun and dm-control only where used (not by a plain run)."""
-    seen = _child(
+    seen = run_child(
         """
         import json, sys
         from concic.core.resources import scenarios_dir
