@@ -8,6 +8,7 @@ import warnings
 
 import numpy as np
 import pytest
+from _scenarios import spinning_car
 from scipy import signal
 
 from concic.envs.bounds import SPEED_LOOP_PEAK
@@ -135,14 +136,7 @@ def test_a_spinning_car_is_clipped_and_reported_not_hidden() -> None:
     bound and the raw one reported in info."""
     env = PathTrackingEnv(
         "circle",
-        (
-            "plant=linear2",
-            "vehicle.preset=car_os",
-            "vehicle.overrides.max_speed_mps=60",
-            "speed.speed_mps=58",
-            "path.radius_m=1500",
-            "simulation.duration_s=10.0",
-        ),
+        spinning_car(10.0),
         max_offset_m=5000.0,
     )
     v = env.task.vehicle

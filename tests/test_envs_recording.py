@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _scenarios import spinning_car
 
 from concic.core.errors import InputError
 from concic.envs.dm_env_env import DmPathTrackingEnv
@@ -141,14 +142,7 @@ def test_a_diverged_episode_keeps_every_finite_step_and_says_when(tmp_path: Path
     check (100 x max_speed_mps) stops it."""
     env = PathTrackingEnv(
         "circle",
-        (
-            "plant=linear2",
-            "vehicle.preset=car_os",
-            "vehicle.overrides.max_speed_mps=60",
-            "speed.speed_mps=58",
-            "path.radius_m=1500",
-            "simulation.duration_s=60.0",
-        ),
+        spinning_car(60.0),
         max_offset_m=1e7,
         record_to=tmp_path,
     )

@@ -77,16 +77,23 @@ def _child_env(gl: str) -> dict[str, str]:
     return env
 
 
-@pytest.fixture(scope="module")
-def frames() -> list[dict]:
+def _run_in_child(code: str, gl: str) -> subprocess.CompletedProcess:
+    """``code`` in a fresh interpreter with MUJOCO_GL=gl (a process picks its GL back end
+    once, at its first mujoco import)."""
     out = subprocess.run(
-        [sys.executable, "-c", CHILD],
+        [sys.executable, "-c", code],
         capture_output=True,
         text=True,
-        env=_child_env("osmesa"),
+        env=_child_env(gl),
         timeout=240,
     )
     assert out.returncode == 0, out.stderr[-3000:]
+    return out
+
+
+@pytest.fixture(scope="module")
+def frames() -> list[dict]:
+    out = _run_in_child(CHILD, "osmesa")
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -131,14 +138,7 @@ def test_no_gl_context_is_one_line_not_a_traceback() -> None:
             print("REFUSED", err)
         """
     )
-    out = subprocess.run(
-        [sys.executable, "-c", code],
-        capture_output=True,
-        text=True,
-        env=_child_env("glfw"),
-        timeout=240,
-    )
-    assert out.returncode == 0, out.stderr[-3000:]
+    out = _run_in_child(code, "glfw")
     (line,) = [ln for ln in out.stdout.splitlines() if ln.startswith("REFUSED")]
     assert "render_mode: rgb_array needs an OpenGL context" in line
     assert "MUJOCO_GL=glfw" in line and "MUJOCO_GL=egl" in line
