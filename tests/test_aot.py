@@ -33,17 +33,37 @@ PACKAGE = Path(concic.__file__).resolve().parent
 def _exported(module_name: str) -> list[jit.AotKernel]:
     module = importlib.import_module(module_name)
     return [
-        v for v in vars(module).values() if isinstance(v, jit.AotKernel) and v.prebuilt is not None
+        v
+        for v in vars(module).values()
+        if isinstance(v, jit.AotKernel)
+        and v.prebuilt is not None
+        and v.py_func.__module__ == module_name  # not one imported from another module
     ]
 
 
+def _modules_matching(pattern: str) -> set[str]:
+    """Names of the concic modules (the controllers, installed as concic.controllers, too)
+    whose source matches ``pattern``."""
+    import concic.controllers
+
+    found = set()
+    roots = ((PACKAGE, "concic"), (Path(concic.controllers.__file__).parent, "concic.controllers"))
+    for root, name in roots:
+        for path in root.rglob("*.py"):
+            if re.search(pattern, path.read_text(), re.M):
+                relative = path.relative_to(root).with_suffix("")
+                found.add(".".join((name, *relative.parts)))
+    return found
+
+
 def test_every_module_declaring_a_signature_is_in_the_build():
-    declaring = set()
-    for path in PACKAGE.rglob("*.py"):
-        if re.search(r"^@kernel\(\s*aot=", path.read_text(), re.M):
-            relative = path.relative_to(PACKAGE.parent).with_suffix("")
-            declaring.add(".".join(relative.parts))
-    assert declaring == set(KERNEL_MODULES)
+    assert _modules_matching(r"^@kernel\(\s*aot=") == set(KERNEL_MODULES)
+
+
+def test_every_kernel_module_is_in_the_build():
+    # a kernel module outside the build compiles its kernels when it is imported: numba and
+    # its compiler set-up in every run that imports it
+    assert _modules_matching(r"^@kernel\b") == set(KERNEL_MODULES)
 
 
 @pytest.mark.parametrize("module_name", KERNEL_MODULES)
@@ -107,14 +127,14 @@ def test_a_prebuilt_analytical_plant_steps_as_the_jit_one(kind):
 
 
 def test_the_prebuilt_mujoco_step_loop_steps_as_the_jit_one():
-    from concic.plants.mujoco.plant import MujocoPlant, _run
+    from concic.plants.mujoco.plant import MujocoPlant, run_steps
 
     rows = []
     for use_jit in (False, True):
         plant = MujocoPlant(PRESETS["concic3"], 0.001)
         plant.reset(Pose2D(0.0, 0.0, 0.0), 1.0)
         if use_jit:
-            plant._run_fn = _run.dispatcher
+            plant._run_fn = run_steps.dispatcher
         out = np.empty((300, len(plant.signal_names)))
         for k in range(3):
             plant.step(SteerCommand(0.1, speed_mps=1.0), 100, out[100 * k : 100 * k + 100])
@@ -254,7 +274,7 @@ def test_a_module_edited_since_the_build_compiles_its_source_and_calls_the_prebu
         plant.reset(Pose2D(), 1.0)
         out = np.empty((50, len(plant.signal_names)))
         plant.step(SteerCommand(0.1, speed_mps=1.0), 50, out)
-        print(json.dumps({"run": type(mp._run).__name__,
+        print(json.dumps({"run": type(mp.run_steps).__name__,
                           "tyres": type(tyres.wheel_forces).__name__,
                           "rows": out.tolist()}))
     """

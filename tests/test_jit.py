@@ -68,7 +68,7 @@ def test_an_edit_in_a_file_below_the_kernel_invalidates_its_cache(tmp_path):
 
 def test_the_mujoco_loop_and_path_kernels_load_from_the_cache_in_a_fresh_process(tmp_path):
     """Where there is no ahead-of-time build (CONCIC_JIT=1 here), the fixed cost of a MuJoCo
-    run: _run (and every kernel a step and a projection call) comes from the disk cache in a
+    run: run_steps (and every kernel a step and a projection call) comes from the disk cache in a
     new process, nothing is compiled there."""
     probe = """
         import gc, json
@@ -87,7 +87,7 @@ def test_the_mujoco_loop_and_path_kernels_load_from_the_cache_in_a_fresh_process
         path = circle(5.0)
         path.errors(Pose2D(5.1, 0.2, 1.6))
         used = [d for d in gc.get_objects() if isinstance(d, Dispatcher) and d.signatures]
-        (run,) = [d for d in used if d.py_func.__qualname__ == "_run"]
+        (run,) = [d for d in used if d.py_func.__qualname__ == "run_steps"]
         print(json.dumps({
             "compiled_loop": COMPILED_LOOP_AVAILABLE,
             "run_hits": sum(run.stats.cache_hits.values()),
@@ -101,7 +101,7 @@ def test_the_mujoco_loop_and_path_kernels_load_from_the_cache_in_a_fresh_process
     fresh = run_child(probe, tmp_path, CONCIC_JIT="1")
     assert fresh["run_hits"] >= 1
     assert fresh["misses"] == []
-    assert "concic.plants.mujoco.plant._run" in fresh["used"]
+    assert "concic.plants.mujoco.plant.run_steps" in fresh["used"]
     assert any(name.startswith("concic.paths.kernels.") for name in fresh["used"])
 
 

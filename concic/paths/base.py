@@ -109,6 +109,16 @@ class Path:
     def length_m(self) -> float:
         return float(self.s_m[-1])
 
+    @property
+    def node_table(self) -> np.ndarray:
+        """The read-only (7, n) node table the kernels take (``concic.paths.kernels``)."""
+        return self._table
+
+    @property
+    def max_spacing_m(self) -> float:
+        """The largest node spacing (the projection's search reach depends on it)."""
+        return self._max_spacing
+
     def _normalise(self, s: float) -> float:
         if self.closed:
             return s % self.length_m
@@ -320,17 +330,22 @@ class PathTracker:
         return self.errors_xy(pose.x_m, pose.y_m, pose.yaw_rad)
 
     def errors_xy(self, x_m: float, y_m: float, yaw_rad: float) -> PathErrors:
+        err = self.path.errors_xy(x_m, y_m, yaw_rad, self.s_m, self.window_m)
+        self.moved_to(err.s_m)
+        return err
+
+    def moved_to(self, s_m: float) -> None:
+        """Take s_m as the last projection (one made elsewhere from this tracker's hint, as
+        the compiled closed loop does): the laps and the distance travelled follow."""
         previous = self.s_m
-        err = self.path.errors_xy(x_m, y_m, yaw_rad, previous, self.window_m)
         if previous is not None:
-            ds = err.s_m - previous
+            ds = s_m - previous
             if self.path.closed:
                 ds = math.remainder(ds, self.path.length_m)
-                if err.s_m < previous and ds > 0.0:
+                if s_m < previous and ds > 0.0:
                     self.laps += 1
             self._travel_m += ds
-        self.s_m = err.s_m
-        return err
+        self.s_m = s_m
 
     @property
     def travelled_m(self) -> float:

@@ -255,6 +255,49 @@ class AnalyticPlant:
             raise self._failure(status, done, n_steps, out)
         return self._state_from_row()
 
+    # --- the compiled closed loop's side (concic.run.compiled_loop) --------------
+    def steer_block(self) -> tuple | None:
+        """What the compiled closed loop needs to command and step this plant itself:
+        (its kernel module, the kernel buffer and work array, the command's and the state's
+        offsets in the buffer, front and rear steered, steer limit, the speed the RK4
+        substeps were chosen for); None where it cannot (solve_ivp, the stiff fallback, a
+        plant whose commands are not steer angles and a speed)."""
+        if (
+            not self.compiled
+            or self._z is None
+            or self.stiff_fallback
+            or type(self)._set_command is not AnalyticPlant._set_command
+        ):
+            return None
+        k = self._kernel
+        return (
+            k,
+            self._buf,
+            self._work,
+            k.B_C,
+            k.B_Z,
+            self._steers_front,
+            self._steers_rear,
+            float(self._steer_limit),
+            float(self._checked_speed),
+        )
+
+    def finish_block(self, physics_steps: int, command: Command | None, failed: bool) -> None:
+        """After the compiled loop stepped ``physics_steps`` (the kernel keeps the state of
+        the last good step): the clock, and the last command held as ``step`` holds it."""
+        self._steps += physics_steps
+        if command is not None:
+            self._set_command(command)
+            self._command = command
+
+    def state_from_row(self, row: np.ndarray, time_s: float) -> VehicleState:
+        """The state of the kernel's final signal row (``row`` is that row) at ``time_s``."""
+        return self._state_from_row(time_s)
+
+    def block_failure(self, status: int, done: int) -> SimulationError | InputError:
+        """The error ``step`` raises for a kernel status (after ``finish_block``)."""
+        return self._failure(status, done, done, None)
+
     # --- compiled path -------------------------------------------------------
     def stiffness_per_s(self) -> float:
         """Spectral radius of the model's Jacobian at the current state and command (1/s)."""
@@ -343,11 +386,12 @@ class AnalyticPlant:
         }[status]
         return SimulationError((self._steps + 1) * self._dt, reason)
 
-    def _state_from_row(self) -> VehicleState:
-        """The state of the kernel's final signal row (two wheels: per axle or drive wheel)."""
+    def _state_from_row(self, time_s: float | None = None) -> VehicleState:
+        """The state of the kernel's final signal row (two wheels: per axle or drive wheel),
+        at ``time_s`` (None: the plant's time)."""
         r = self._sig.tolist()
         return make_vehicle_state(
-            self._steps * self._dt,
+            self._steps * self._dt if time_s is None else time_s,
             *r[:10],
             self.wheel_names_,
             (r[11], r[12]),

@@ -399,7 +399,7 @@ def _run_python(n_steps, model, data, tables, views, warn, wout, out, write_out)
         "::1], f8[:, ::1], f8[:, ::1], i4[:], f8[:, ::1], f8[:, :], b1"
     )
 )
-def _run(
+def run_steps(
     n_steps,
     step1_address,
     step2_address,
@@ -457,6 +457,22 @@ def _run(
         if status != STATUS_OK:
             return k, status
     return n_steps, STATUS_OK
+
+
+@kernel(aot="f8[::1], f8[::1], i8[::1], i8[::1], f8, b1, f8, f8, f8")
+def apply_steer_speed(ctrl, ctl, front_act, rear_act, limit, tyre_forces, front, rear, speed):
+    """A steer angle per axle (clipped to the limit) and a speed reference, as
+    ``MujocoPlant._set_command`` sets them for a ``SteerCommand`` without torques (the
+    compiled closed loop's commands, ``concic.run.compiled_loop``)."""
+    front = min(max(front, -limit), limit)
+    for j in range(front_act.shape[0]):
+        ctrl[front_act[j]] = front
+    rear = min(max(rear, -limit), limit)
+    for j in range(rear_act.shape[0]):
+        ctrl[rear_act[j]] = rear
+    ctl[C_SPEED_REF] = speed
+    if tyre_forces:
+        ctl[C_MODE] = MODE_SPEED
 
 
 def _yaw_quat(yaw: float) -> np.ndarray:
@@ -529,7 +545,7 @@ class MujocoPlant:
         self._warn_info = self.data.warning.lastinfo
         self._python_args, self._run_args = self._loop_arguments()
         fixed = self._run_args
-        self._run_fn = jit.trusted(_run, 1, *fixed, self._empty_out, False) if fixed else None
+        self._run_fn = jit.trusted(run_steps, 1, *fixed, self._empty_out, False) if fixed else None
 
     # A copy or pickle gets its own mjData: the views, the addresses and the bound loop are
     # the original's, so they are bound again (a prebuilt loop function does not pickle).
@@ -746,6 +762,39 @@ class MujocoPlant:
             return self._state_from_row(out[n_steps - 1].tolist())
         return self._state()
 
+    # --- the compiled closed loop's side (concic.run.compiled_loop) ------------------
+    def steer_block(self) -> tuple | None:
+        """What the compiled closed loop needs to command and step this plant itself:
+        (this module, whose kernels step it, the step loop's fixed arguments, front and
+        rear steering actuators, steer limit, tyre forces on); None where it cannot (no
+        compiled loop, a wheel-speed layout)."""
+        if not self.compiled_loop or self.vehicle.layout is Layout.DIFFDRIVE:
+            return None
+        acts = (np.array(a, dtype=np.int64) for a in (self._front_act, self._rear_act))
+        return (
+            sys.modules[__name__],
+            self._run_args,
+            *acts,
+            float(self.vehicle.max_steer_rad),
+            bool(self._tyre_forces),
+        )
+
+    def finish_block(self, physics_steps: int, command: Command | None, failed: bool) -> None:
+        """After the compiled loop stepped ``physics_steps`` (one more if it ``failed`` in
+        it, as ``step`` counts it): the clock, and the last command held as ``step`` holds
+        it."""
+        self._steps += physics_steps + (1 if failed else 0)
+        if command is not None:
+            self._set_command(command)
+
+    def state_from_row(self, row: np.ndarray, time_s: float) -> VehicleState:
+        """The state whose signal row (``signal_names``) is ``row``, at ``time_s``."""
+        return self._state_from_row(row.tolist(), time_s)
+
+    def block_failure(self, status: int, done: int) -> SimulationError:
+        """The error ``step`` raises for a step loop status (after ``finish_block``)."""
+        return SimulationError(self._steps * self._dt, self._reason(status, done))
+
     # --- internals ------------------------------------------------------------------
     def _reason(self, status: int, done: int) -> str:
         if status % 10 == STATUS_WARNING:
@@ -803,11 +852,12 @@ class MujocoPlant:
                 self._ctl[C_MODE] = MODE_SPEED
         # neither given: keep the previous speed reference or torques
 
-    def _state_from_row(self, r: list[float]) -> VehicleState:
-        """The state whose ``signal_names`` row is r (positional, in VehicleState's order)."""
+    def _state_from_row(self, r: list[float], time_s: float | None = None) -> VehicleState:
+        """The state whose ``signal_names`` row is r (positional, in VehicleState's order), at
+        ``time_s`` (None: the plant's time)."""
         b, nw = N_BODY_SIGNALS, len(self._wheel_names)
         return make_vehicle_state(
-            self.time_s,
+            self.time_s if time_s is None else time_s,
             *r[:10],
             self._wheel_names,
             tuple(r[b : b + nw]),
