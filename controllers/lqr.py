@@ -42,6 +42,7 @@ from typing import Any
 import numpy as np
 
 from concic.controllers.base import (
+    MIN_SPEED_MPS,
     STEERED_LAYOUTS,
     Params,
     clip_steer,
@@ -49,6 +50,7 @@ from concic.controllers.base import (
     param,
     require_layout,
 )
+from concic.controllers.scheduled_law import ScheduledSteerLaw
 from concic.core.types import Observation, SteerCommand, make_steer_command
 from concic.dynamics.tracking import TrackingModel, steady_state, tracking_model
 from concic.paths.base import Path
@@ -99,6 +101,15 @@ class SpeedSchedule:
         # the same rows as Python floats: the control law below runs every control step, and
         # on a handful of numbers float arithmetic costs a fraction of numpy's per-call overhead
         self._rows = self._stack.tolist()
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(inputs, states) of the gain."""
+        return self._cuts[2]
+
+    def design_table(self) -> tuple[np.ndarray, np.ndarray]:
+        """(speed grid, rows): each design's gain row by row, x_ff and u_ff in one row."""
+        return self.speeds_mps.copy(), self._stack.copy()
 
     def clamp(self, speed_mps: float) -> float:
         """The speed clamped to the design grid (the speed a design is read at)."""
@@ -332,6 +343,36 @@ class LqrController:
         v = self.schedule.clamp(guarded_speed(observation.state.forward_speed_mps))
         k_state, k_input = self.feedforward_curvatures(observation, v)
         return self.schedule.law(v, self.measured_values(observation), k_state, k_input)
+
+    def compiled_law(self) -> ScheduledSteerLaw | None:
+        """This controller's command as data (``concic.controllers.scheduled_law``), for the
+        closed loop's compiled control steps; None where a subclass changed how the command
+        is formed (its own law, state or trim), or the path has no node table."""
+        base = LqrController
+        kind = type(self)
+        overridden = any(
+            getattr(kind, name) is not getattr(base, name)
+            for name in ("__call__", "_steer", "measured_values", "feedforward_curvatures")
+        )
+        if overridden or getattr(self, "schedule", None) is None:
+            return None
+        grid, rows = self.schedule.design_table()
+        n_in, n_x = self.schedule.shape
+        steer_states = (2 if self.double_steer else 1) if self.lag_states else 0
+        return ScheduledSteerLaw(
+            grid_mps=grid,
+            rows=rows,
+            n_inputs=n_in,
+            n_states=n_x,
+            steer_states=steer_states,
+            trim_lag_m=0.0 if self.double_steer else self.vehicle.cg_to_rear_m,
+            trim_lead_s=self.lead_s,
+            feedforward=self.params.feedforward,
+            max_steer_rad=self.vehicle.max_steer_rad,
+            min_speed_mps=MIN_SPEED_MPS,
+            laguerre_nodes=_LAGUERRE_X,
+            laguerre_weights=_LAGUERRE_W,
+        )
 
     def __call__(self, observation: Observation) -> SteerCommand:
         u = self._steer(observation)

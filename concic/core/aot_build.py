@@ -35,6 +35,9 @@ KERNEL_MODULES = (
     "concic.plants.analytic.linear_zoh",
     "concic.plants.mujoco.tyres",
     "concic.plants.mujoco.plant",
+    "concic.controllers.scheduled_law",
+    "concic.run.compiled_loop",
+    "concic.run.compiled_mujoco",
 )
 
 

@@ -56,6 +56,7 @@ from concic.core.types import (
     VehicleState,
     WheelSpeedCommand,
     make_observation,
+    make_path_errors,
     positional_constructor,
     signal_names,
     state_to_row,
@@ -193,6 +194,7 @@ class ClosedLoop:
         disturbance: Callable[[float], tuple[float, float]] | None = None,
         observers: Sequence[Any] = (),
         physics_rows: bool = False,
+        compiled_steps: bool = True,
     ) -> None:
         self.plant = plant
         self.path = path
@@ -229,6 +231,9 @@ class ClosedLoop:
         self.observation: Observation | None = None
         self.stop_reason: str | None = None
         self._tracker: PathTracker | None = None
+        self._allow_compiled = compiled_steps
+        self._compiled: Any = None
+        self.compiled_reason: str | None = "not reset yet"
 
     # --- the Environment shape ------------------------------------------------------
     @property
@@ -265,6 +270,7 @@ class ClosedLoop:
         self.step_count = 0
         self.stop_reason = None
         self._observe(state)
+        self._compiled, self.compiled_reason = self._compiled_steps()
         for obs in self._observers:
             hook = getattr(obs, "on_reset", None)
             if hook is not None:
@@ -309,10 +315,89 @@ class ClosedLoop:
             hook(self, result)
         return result
 
+    def advance(self, max_steps: int | None = None) -> int:
+        """Up to ``max_steps`` control steps (None: to the end) with the loop's controller;
+        returns the steps taken.
+
+        Where the loop allows (``compiled_reason`` is None: see
+        ``concic.run.compiled_loop``), the steps run in compiled blocks with the same
+        numbers, and observers get each block (``on_block(loop, block)``, a
+        ``StepBlock``) instead of each step; elsewhere this is ``step()`` repeated.
+        """
+        if self._tracker is None:
+            raise RuntimeError("call reset() before advance()")
+        start = self.step_count
+        limit = self.n_steps if max_steps is None else start + int(max_steps)
+        while self.stop_reason is None and self.step_count < limit:
+            if self._compiled is None or not self._run_block(limit - self.step_count):
+                self.step()
+        return self.step_count - start
+
     # --- internals ------------------------------------------------------------------
+    def _compiled_steps(self) -> tuple[Any, str | None]:
+        """The loop's ``CompiledSteps``, or None and why the steps cannot run compiled."""
+        if not self._allow_compiled:
+            return None, "compiled steps turned off"
+        offer = getattr(self.controller, "compiled_law", None)
+        law = offer() if offer is not None else None
+        if law is None:
+            return None, "the controller offers no compiled law"
+        if self._measure is not None:
+            return None, "the controller sees measured (not true) errors"
+        if self._disturbance is not None:
+            return None, "external forces act"
+        ref = self._speed_reference
+        speed = self.speed_mps if ref is None else getattr(ref, "constant_mps", None)
+        if speed is None:
+            return None, "the speed reference varies"
+        if any(
+            not getattr(o, "takes_blocks", hasattr(o, "on_block"))
+            for o in self._observers
+            if hasattr(o, "on_step")
+        ):
+            return None, "an observer needs every step"
+        if not isinstance(self.path, Path) or getattr(self.plant, "steer_block", None) is None:
+            return None, "the plant or path has no compiled form"
+        from concic.run.compiled_loop import CompiledSteps
+
+        compiled = CompiledSteps(
+            law,
+            self.path,
+            self.steps_per_control,
+            len(self.signal_names),
+            self._tracker.window_m,
+        )
+        compiled.set_rules(
+            float(speed), self.max_offset_m, self.stop_at_path_end, self._end_s, self.n_steps
+        )
+        return compiled, None
+
+    def _run_block(self, max_steps: int) -> bool:
+        """One compiled block; False when the next step needs ``step()`` instead."""
+        ran = self._compiled.run(self.plant, self.state, self.errors, self.step_count, max_steps)
+        if ran is None:
+            return False
+        block, outcome = ran
+        if block.steps:
+            tracker = self._tracker
+            for s in block.arc_length_m().tolist():
+                tracker.moved_to(s)
+            state = self.plant.state_from_row(block.rows[-1], block.end_time_s())
+            self.step_count += block.steps
+            self._observed(state, make_path_errors(*block.final_errors()))
+            for observer in self._observers:
+                hook = getattr(observer, "on_block", None)
+                if hook is not None:
+                    hook(self, block)
+        if outcome.error is not None:
+            raise outcome.error
+        return not outcome.python_step
+
     def _observe(self, state: VehicleState) -> None:
         _check_finite(state)
-        err = self._tracker.errors_xy(state.x_m, state.y_m, state.yaw_rad)
+        self._observed(state, self._tracker.errors_xy(state.x_m, state.y_m, state.yaw_rad))
+
+    def _observed(self, state: VehicleState, err: PathErrors) -> None:
         t = state.time_s
         ref = self._speed_reference
         obs = make_observation(

@@ -80,6 +80,11 @@ class SpeedReference:
             pts = np.asarray(spec.points, dtype=float)
             self._x, self._vals = pts[:, 0], pts[:, 1]
 
+    @property
+    def constant_mps(self) -> float | None:
+        """The speed when the reference is constant, else None."""
+        return self.spec.speed_mps if self.spec.mode == "constant" else None
+
     def start(self, speed_mps: float) -> None:
         """Seed the rate limiter with the vehicle's initial speed.
 
@@ -182,6 +187,14 @@ class ScenarioController:
 
     def reset(self, vehicle: Any, path: Any) -> None:
         self.inner.reset(vehicle, path)
+
+    def compiled_law(self) -> Any:
+        """The inner controller's compiled law with the misalignment added, or None."""
+        offer = getattr(self.inner, "compiled_law", None)
+        law = offer() if offer is not None else None
+        if law is None or self.steer_offset_rad == 0.0:
+            return law
+        return law.with_steer_offset(self.steer_offset_rad)
 
     def __call__(self, obs: Observation) -> Any:
         cmd = self.inner(obs)

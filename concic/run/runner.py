@@ -297,6 +297,38 @@ class _RunObserver:
         self.buf.s_hint[0] = loop.errors.s_m
         self._seen(0, loop)
 
+    @property
+    def takes_blocks(self) -> bool:
+        """Whether the loop may run compiled blocks (the test hook wants every step)."""
+        return self.on_control_step is None
+
+    def on_block(self, loop: Any, block: Any) -> None:
+        """A compiled block of steps (``concic.run.compiled_loop.StepBlock``): its rows and
+        records into the buffers, as ``on_step`` puts each step's (a perfect sensor: what
+        the controller was shown is the true errors)."""
+        from concic.run import compiled_loop as cl
+
+        buf, n_sub = self.buf, self.buf.n_sub
+        k0, k1 = block.first_step, block.first_step + block.steps
+        r0, r1 = 1 + k0 * n_sub, 1 + k1 * n_sub
+        buf.signals[r0:r1] = block.rows
+        for j, col in enumerate((cl.R_FRONT, cl.R_REAR, cl.R_SPEED)):
+            buf.c_cmd[k0:k1, j] = block.column(col)
+        seen = slice(k0 + 1, k1 + 1)  # the instants at the steps' ends
+        buf.c_time[seen] = block.column(cl.R_TIME)
+        buf.c_measured[seen, 0] = block.column(cl.R_OFFSET)
+        buf.c_measured[seen, 1] = block.column(cl.R_HEADING_ERROR)
+        buf.c_measured[seen, 2] = block.column(cl.R_SPEED)
+        s = block.arc_length_m()
+        buf.c_s[seen] = s
+        # the rows of each step start from the arc length at its start (``_seen``)
+        first = 1 + (k0 + 1) * n_sub
+        hints = np.repeat(s, n_sub)
+        end = min(first + len(hints), len(buf.s_hint))
+        buf.s_hint[first:end] = hints[: end - first]
+        buf.rows, buf.ctrl = r1, k1
+        self._after(r1)
+
     def on_step(self, loop: Any, result: Any) -> None:
         buf, n_sub = self.buf, self.buf.n_sub
         k = result.step - 1
@@ -312,6 +344,11 @@ class _RunObserver:
             buf.c_cmd[k, 2] = 0.5 * r * (cmd.left_wheel_radps + cmd.right_wheel_radps)
         buf.rows, buf.ctrl = r1, k + 1
         self._seen(k + 1, loop)  # the final one too: what the last observation showed
+        self._after(r1)
+
+    def _after(self, r1: int) -> None:
+        """The test hook, the recording's flush and the progress bar after rows [.., r1)."""
+        buf = self.buf
         if self.on_control_step is None and not self.recording and not self.bar.enabled:
             return
         t_end = buf.time[r1 - 1]
@@ -369,8 +406,7 @@ def simulate(
     try:
         with single_blas_thread():
             loop.reset()
-            while not loop.done:
-                loop.step()
+            loop.advance()
         status, reason = end_status(loop)
     except SimulationError as err:
         status, reason = "diverged", f"at t = {err.time_s:.4f} s: {err.reason}"
@@ -412,8 +448,13 @@ def build_loop(
     controller: Any = None,
     progress: bool = False,
     observers: Sequence[Any] = (),
+    compiled_steps: bool = True,
 ) -> tuple[Any, _RunObserver]:
     """The scenario's ``ClosedLoop`` (not yet reset) and the observer filling its run arrays.
+
+    ``compiled_steps=False`` keeps every control step in Python (``ClosedLoop.step``) even
+    where the loop could run them compiled (``concic.run.compiled_loop``): the same numbers,
+    slower; for checking one against the other.
 
     Everything the scenario adds sits around the loop: the speed reference,
     the sensor, the disturbances, the steering misalignment; the random
@@ -460,6 +501,7 @@ def build_loop(
         disturbance=_disturbance(scenario),
         observers=(run, *observers),
         physics_rows=True,
+        compiled_steps=compiled_steps,
     )
     return loop, run
 
