@@ -128,6 +128,21 @@ def _paired(ours_s, theirs_s) -> tuple[list[float], list[float], list[float]]:
     return ratios, ours, theirs
 
 
+class _Offsets:
+    """The offset at every control instant, from compiled blocks or from single steps."""
+
+    def on_reset(self, loop, observation) -> None:
+        self.values = [loop.errors.offset_m]
+
+    def on_step(self, loop, result) -> None:
+        self.values.append(result.errors.offset_m)
+
+    def on_block(self, loop, block) -> None:
+        from concic.run.compiled_loop import R_OFFSET
+
+        self.values.extend(block.column(R_OFFSET).tolist())
+
+
 def analytic_vs_python_control() -> dict:
     import control
 
@@ -139,43 +154,41 @@ def analytic_vs_python_control() -> dict:
     from concic.vehicles import PRESETS
 
     vehicle = PRESETS["concic3"]
-    duration, control_dt, dt, offset0 = 5.0, 0.01, 0.001, 0.2
+    duration, control_dt, dt, offset0, speed = 5.0, 0.01, 0.001, 0.2, 1.0
     torque, axle_forces = _held_drive(vehicle)
     path = straight(40.0)
-    lqr = LqrController()
-    lqr.plan_speeds(1.0, 1.0)
-    lqr.reset(vehicle, path)
-    lim = vehicle.max_steer_rad
 
-    class TorqueLqr:
-        """The LQR's steering with the drive torques held (python-control's side has no
-        speed loop)."""
+    class DesignedOnce(LqrController):
+        """The shipped LQR, its gains designed once (python-control's side reuses them)."""
 
         def reset(self, vehicle, path) -> None:
-            pass
+            if getattr(self, "schedule", None) is None:
+                super().reset(vehicle, path)
 
-        def __call__(self, obs) -> SteerCommand:
-            c = lqr(obs)
-            return SteerCommand(c.front_steer_rad, c.rear_steer_rad, drive_torque_nm=torque)
-
+    lqr = DesignedOnce()
+    lqr.plan_speeds(speed, speed)
+    lqr.reset(vehicle, path)
+    lim = vehicle.max_steer_rad
     plant = make_plant("nonlinear3", vehicle, dt, steer_lag=False)
 
     def concic_closed() -> np.ndarray:
+        # the shipped LQR as it is: its steer angles and the reference speed, which the
+        # plant's PI speed loop holds (the loop runs its control steps compiled)
         loop = ClosedLoop(
             plant,
             path,
             vehicle,
-            controller=TorqueLqr(),
+            controller=lqr,
             duration_s=duration,
             control_dt_s=control_dt,
-            speed_mps=1.0,
+            speed_mps=speed,
             initial_offset_m=offset0,
         )
+        offsets = _Offsets()
+        loop.add_observer(offsets)
         loop.reset()
-        offsets = [loop.errors.offset_m]
-        while not loop.done:
-            offsets.append(loop.step().errors.offset_m)
-        return np.array(offsets)
+        loop.advance()
+        return np.array(offsets.values)
 
     params = nl.BicycleParams(vehicle)
     vehicle_sys = nl.bicycle_iosystem(params)
@@ -193,15 +206,47 @@ def analytic_vs_python_control() -> dict:
         outputs=["front_steer_rad", "rear_steer_rad"],
         name="lqr",
     )
+    # the plant's PI speed loop (concic.plants.analytic.plant._SpeedLoop: both poles at -4
+    # 1/s, rolling-resistance feedforward, the integral held while the force saturates),
+    # its force shared by the driven wheels of each axle
+    bandwidth = 4.0
+    k_p, k_i = 2.0 * bandwidth, bandwidth**2
+    feed_forward, limit = (
+        vehicle.rolling_resistance * vehicle.weight_n,
+        (vehicle.tyre_friction_coefficient * vehicle.weight_n),
+    )
+    driven = [w for w in vehicle.wheels() if w.driven]
+    front_share = sum(1 for w in driven if w.x_m > 0) / len(driven)
+
+    def pi_force(x, u) -> tuple[float, float]:
+        error = speed - u[0]
+        raw = feed_forward + vehicle.mass_kg * (k_p * error + k_i * x[0])
+        if raw > limit:
+            return limit, min(error, 0.0)
+        if raw < -limit:
+            return -limit, max(error, 0.0)
+        return raw, error
+
+    speed_sys = control.nlsys(
+        lambda t, x, u, p: [pi_force(x, u)[1]],
+        lambda t, x, u, p: [
+            front_share * pi_force(x, u)[0],
+            (1.0 - front_share) * pi_force(x, u)[0],
+        ],
+        states=["speed_integral"],
+        inputs=["forward_speed_mps"],
+        outputs=["front_drive_force_n", "rear_drive_force_n"],
+        name="speed_loop",
+    )
     closed = control.interconnect(
-        [vehicle_sys, lqr_sys],
-        inplist=["front_drive_force_n", "rear_drive_force_n", "lateral_force_n", "yaw_moment_nm"],
+        [vehicle_sys, lqr_sys, speed_sys],
+        inplist=["lateral_force_n", "yaw_moment_nm"],
         outlist=list(vehicle_sys.output_labels),
     )
     t = dt * np.arange(round(duration / dt) + 1)
-    u = np.vstack([np.full_like(t, axle_forces[0]), np.full_like(t, axle_forces[1])] + [0 * t] * 2)
+    u = np.zeros((2, len(t)))
     x0 = np.zeros(closed.nstates)
-    x0[nl.I_VU], x0[nl.I_Y] = 1.0, offset0
+    x0[nl.I_VU], x0[nl.I_Y] = speed, offset0
 
     def python_control_closed() -> np.ndarray:
         return control.input_output_response(closed, t, u, x0).outputs[nl.I_Y]
@@ -327,8 +372,7 @@ def per_step_vs_pythonrobotics() -> dict:
         loop, _ = build_loop(scenario, plant=plant)
         loop.reset()
         t0 = time.perf_counter()
-        while not loop.done:
-            loop.step()
+        loop.advance()  # what the runner does
         return (time.perf_counter() - t0) / n_ctrl
 
     def pythonrobotics_step_s() -> float:
