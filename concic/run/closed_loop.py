@@ -9,6 +9,7 @@ the path with its stop rules is the Task, and the loop owns time::
     while not loop.done:
         result = loop.step()             # None: the loop's controller acts on obs
         # or loop.step(SteerCommand(...)) to drive it from outside (a notebook, an RL agent)
+    # or loop.advance(): every step with the loop's controller (compiled where it can be)
 
 One control step: the command is held for ``control_dt_s / plant.physics_dt_s``
 physics steps (a whole number, else ``InputError``), then the plant's state
@@ -28,6 +29,15 @@ Observers (recording, metrics, progress) are objects with optional
 ``physics_rows=True`` every ``StepResult`` carries the plant's per-physics-step
 signal rows (``concic.core.types.signal_names`` layout; a buffer the next step
 overwrites).
+
+``advance(n)`` takes n steps with the loop's controller (``advance()``: to the end), and
+where it can runs them compiled, in blocks (``concic.run.compiled_loop``): when the
+controller's command is a scheduled steering law (``compiled_law()``, the shipped LQR
+family), the plant can command and step itself, the sensor is perfect, no external force
+acts and the speed reference is constant. The numbers are ``step``'s bit for bit;
+observers then get ``on_block(loop, block)`` instead of ``on_step`` (an observer with
+``on_step`` only keeps the loop on Python steps), and ``compiled_reason`` says why a loop
+cannot run compiled (None when it can).
 
 ``simulate(...)`` drives a ``ClosedLoop`` to its end and returns a
 ``ClosedLoopTrace`` (rows at the control instants: the time, the true state

@@ -113,6 +113,30 @@ def close_step(table, closed, loop, obs, row, record, front, rear, step_count):
 
 
 @kernel
+def law_command(grid, law_rows, law, nodes, weights, table, closed, obs):
+    """(front, rear) of the law for the observation ``obs`` (``O_*``)."""
+    return steer_angles(
+        grid, law_rows, law, nodes, weights, table, closed, obs[O_S], obs[O_OFFSET:]
+    )
+
+
+@kernel
+def end_step(plant_ok, done, status, k, table, closed, loop, obs, out, record, front, rear):
+    """After control step k's physics (``done`` steps, the plant's ``status``): the block's
+    result if it ends here, (steps done, why, physics steps of a failed step, status), else
+    why = BLOCK_LIMIT."""
+    if not plant_ok:
+        return k, BLOCK_PLANT, done, status
+    n_sub = out.shape[0]
+    why = close_step(table, closed, loop, obs, out[n_sub - 1], record, front, rear, k + 1)
+    if why == BLOCK_NONFINITE:
+        return k, why, n_sub, 0
+    if why != BLOCK_LIMIT:
+        return k + 1, why, 0, 0
+    return k + 1, BLOCK_LIMIT, 0, 0
+
+
+@kernel
 def _analytic_steps(kind, buf, work, out, n_steps):
     if kind == 0:
         return rk4.run_interval(buf, work, out, n_steps)
@@ -158,9 +182,7 @@ def analytic_block(
     for k in range(n_max):
         if not abs(abs(buf[b_z + I_VU]) - checked_speed) <= 0.2 * checked_speed:
             return k, BLOCK_PYTHON, 0, 0
-        front, rear = steer_angles(
-            grid, law_rows, law, nodes, weights, table, closed, obs[O_S], obs[O_OFFSET:]
-        )
+        front, rear = law_command(grid, law_rows, law, nodes, weights, table, closed, obs)
         # AnalyticPlant._set_command for a steer angle per axle and a speed
         held_front, held_rear = 0.0, 0.0
         if steers_front:
@@ -173,13 +195,10 @@ def analytic_block(
         buf[b_c + rk4.C_VREF] = loop[P_SPEED_REF]
         out = rows[k * n_sub : (k + 1) * n_sub]
         done, status = _analytic_steps(kind, buf, work, out, n_sub)
-        if status != rk4.STATUS_OK:
-            return k, BLOCK_PLANT, done, status
-        why = close_step(table, closed, loop, obs, out[n_sub - 1], records[k], front, rear, k + 1)
-        if why == BLOCK_NONFINITE:
-            return k, why, n_sub, 0
-        if why != BLOCK_LIMIT:
-            return k + 1, why, 0, 0
+        ok = status == rk4.STATUS_OK
+        end = end_step(ok, done, status, k, table, closed, loop, obs, out, records[k], front, rear)
+        if end[1] != BLOCK_LIMIT:
+            return end
     return n_max, BLOCK_LIMIT, 0, 0
 
 

@@ -6,19 +6,9 @@ an analytical plant never imports MuJoCo.
 
 from __future__ import annotations
 
-from concic.controllers.scheduled_law import steer_angles
 from concic.core.jit import kernel
 from concic.plants.mujoco import plant as mj
-from concic.run.compiled_loop import (
-    BLOCK_LIMIT,
-    BLOCK_NONFINITE,
-    BLOCK_PLANT,
-    O_OFFSET,
-    O_S,
-    P_N_SUB,
-    P_SPEED_REF,
-    close_step,
-)
+from concic.run.compiled_loop import BLOCK_LIMIT, P_N_SUB, P_SPEED_REF, end_step, law_command
 
 MUJOCO_BLOCK_SIGNATURE = (
     "i8, i8, i8, i8, i8, i8[:, ::1], f8[:, ::1], f8[::1], i8[::1], f8[::1], f8[::1], "
@@ -74,9 +64,7 @@ def mujoco_block(
     steps done, why the block ended, physics steps of a failed step, the plant's status)."""
     n_sub = int(loop[P_N_SUB])
     for k in range(n_max):
-        front, rear = steer_angles(
-            grid, law_rows, law, nodes, weights, table, closed, obs[O_S], obs[O_OFFSET:]
-        )
+        front, rear = law_command(grid, law_rows, law, nodes, weights, table, closed, obs)
         speed = loop[P_SPEED_REF]
         mj.apply_steer_speed(
             ctrl, ctl, front_act, rear_act, steer_limit, tyre_forces, front, rear, speed
@@ -109,11 +97,8 @@ def mujoco_block(
             out,
             True,
         )
-        if status != mj.STATUS_OK:
-            return k, BLOCK_PLANT, done, status
-        why = close_step(table, closed, loop, obs, out[n_sub - 1], records[k], front, rear, k + 1)
-        if why == BLOCK_NONFINITE:
-            return k, why, n_sub, 0
-        if why != BLOCK_LIMIT:
-            return k + 1, why, 0, 0
+        ok = status == mj.STATUS_OK
+        end = end_step(ok, done, status, k, table, closed, loop, obs, out, records[k], front, rear)
+        if end[1] != BLOCK_LIMIT:
+            return end
     return n_max, BLOCK_LIMIT, 0, 0
