@@ -11,7 +11,8 @@ from scipy.special import fresnel
 
 from concic.core.errors import InputError
 from concic.core.types import Pose2D
-from concic.paths import PathTracker, make_path, read_waypoints, spline_path
+from concic.paths import PathTracker, make_path, read_waypoints, spline_path, wrap_angle
+from concic.paths.base import wrap_angles
 from concic.paths.shapes import circle, figure_eight, spiral
 
 SRC = "test.toml"
@@ -334,3 +335,68 @@ def test_warm_started_projection_stays_between_near_spiral_branches():
             assert err.offset_m == pytest.approx(off, abs=1e-6)
             cold_jumps += abs(path.project(pose.x_m, pose.y_m) - s) > 1.0
         assert cold_jumps > 0  # a cold projection does land on the neighbouring branch
+
+
+# --- sampling: the vectorised table against the per-point loop it replaced -------------------
+
+
+def _sample_point_by_point(path, spacing_m: float) -> np.ndarray:
+    """The reference: one evaluation per point (``Path.pose``: the scalar kernel and the
+    ``math.remainder`` wrap), as ``sample`` computed its table before it was vectorised."""
+    n = max(math.ceil(path.length_m / spacing_m), 1)
+    rows = []
+    for s in np.linspace(0.0, path.length_m, n + 1):
+        pose = path.pose(float(s))
+        rows.append((float(s), pose.x_m, pose.y_m, pose.yaw_rad))
+    return np.asarray(rows)
+
+
+@pytest.mark.parametrize(
+    "build",
+    [
+        lambda: make_path({"shape": "line", "length_m": 7.3}, SRC),
+        lambda: make_path(
+            {"shape": "double_lane_change", "width_m": 1.5, "change_length_m": 6.0}, SRC
+        ),
+        lambda: circle(3.0, left=False),
+        lambda: figure_eight(2.0),
+        lambda: spiral(3.0, 1.0, 3.0),
+        lambda: spline_path(np.array([[0.0, 0.0], [2.0, 0.5], [4.0, 0.0], [6.0, -0.5]])),
+        lambda: spline_path(
+            np.array([[0.0, 0.0], [3.0, 1.0], [1.0, 4.0], [-2.0, 1.0], [0.0, 0.0]])
+        ),
+    ],
+    ids=[
+        "line",
+        "double_lane_change",
+        "circle",
+        "figure_eight",
+        "spiral",
+        "spline",
+        "closed_spline",
+    ],
+)
+@pytest.mark.parametrize("spacing_m", [0.05, 0.37])
+def test_sample_equals_the_point_by_point_loop_bit_for_bit(build, spacing_m):
+    path = build()
+    got, want = path.sample(spacing_m), _sample_point_by_point(path, spacing_m)
+    assert got.shape == want.shape
+    assert np.array_equal(got, want)
+
+
+def test_wrap_angles_equals_wrap_angle_bit_for_bit_including_ties():
+    rng = np.random.default_rng(7)
+    angles = np.concatenate(
+        [
+            rng.uniform(-50.0, 50.0, 5000),
+            rng.uniform(-1e6, 1e6, 2000),
+            # odd multiples of pi and their neighbours: where remainder's tie rule decides
+            np.array([k * math.pi for k in range(-41, 42)]),
+            np.nextafter(np.array([k * math.pi for k in range(-41, 42)]), np.inf),
+            np.array([math.pi, -math.pi, 0.0, -0.0, 2.0 * math.pi, -2.0 * math.pi]),
+        ]
+    )
+    got = wrap_angles(angles)
+    want = np.array([wrap_angle(float(a)) for a in angles])
+    assert np.array_equal(got, want)
+    assert np.all((got > -math.pi) & (got <= math.pi))

@@ -46,6 +46,20 @@ def wrap_angle(angle_rad: float) -> float:
     return math.pi if wrapped == -math.pi else wrapped
 
 
+def wrap_angles(angles_rad: np.ndarray) -> np.ndarray:
+    """``wrap_angle`` of every element, bit for bit: fmod is exact, and moving its result by
+    2 pi when it lies past +-pi is exact too (Sterbenz), which is IEEE remainder's answer; a
+    result of exactly +-pi is a tie whose rounding only remainder knows, so those few go
+    through ``wrap_angle`` itself."""
+    two_pi = 2.0 * math.pi
+    a = np.asarray(angles_rad, dtype=float)
+    r = np.fmod(a, two_pi)
+    r = np.where(r > math.pi, r - two_pi, np.where(r < -math.pi, r + two_pi, r))
+    for i in np.flatnonzero(np.abs(r) == math.pi).tolist():
+        r.flat[i] = wrap_angle(float(a.flat[i]))
+    return r
+
+
 @dataclass(frozen=True, eq=False)
 class Path:
     """A planar path through tabulated nodes; see the module docstring.
@@ -246,11 +260,9 @@ class Path:
     def sample(self, spacing_m: float = 0.05) -> np.ndarray:
         """(n, 4) array of s, x, y, heading for plotting and export."""
         n = max(math.ceil(self.length_m / spacing_m), 1)
-        rows = []
-        for s in np.linspace(0.0, self.length_m, n + 1):
-            x, y, th, _ = self._state(float(s))
-            rows.append((float(s), x, y, wrap_angle(th)))
-        return np.asarray(rows)
+        s = np.linspace(0.0, self.length_m, n + 1)
+        xy_th = self.states(s)  # the kernel's loop over ``state_at``: no Python per point
+        return np.column_stack((s, xy_th[:, 0], xy_th[:, 1], wrap_angles(xy_th[:, 2])))
 
 
 class LazyPreview(Sequence):
