@@ -33,7 +33,7 @@ import numpy as np
 from concic.core.errors import InputError, ParameterError, SimulationError
 from concic.core.threads import single_blas_thread
 from concic.core.types import Observation, SteerCommand, signal_names, state_to_row
-from concic.io.provenance import git_revision
+from concic.io.provenance import RevisionLookup, git_revision
 from concic.paths.projection import project_rows
 from concic.run.inputs import (
     ErrorSensor,
@@ -365,6 +365,8 @@ def simulate(
     run.recording = recorder is not None
     run.on_control_step = on_control_step
     error_text = None
+    # the summary's git revision: the lookup runs alongside the loop, not after it
+    lookup = RevisionLookup() if revision is False else None
     wall0 = time.perf_counter()
     try:
         with single_blas_thread():
@@ -387,7 +389,9 @@ def simulate(
         error_text = traceback.format_exc()
     finally:
         run.bar.close()
-    wall = time.perf_counter() - wall0
+        wall = time.perf_counter() - wall0
+        if lookup is not None:  # on every way out, so no git child outlives the run
+            revision = lookup.result()
     return _result(scenario, loop, buf, status, reason, wall, flush, revision, error_text)
 
 

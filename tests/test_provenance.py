@@ -1,0 +1,96 @@
+"""The git revision a run's summary names: asked of git directly here, compared with what the
+runner looked up alongside its loop; a missing or failing git gives None, and a lookup that is
+stopped does not wait for git."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import time
+from pathlib import Path
+
+import concic
+from concic.io.provenance import RevisionLookup, git_revision
+from concic.run.runner import run_scenario
+from concic.run.scenario import scenario_from_mapping
+
+HERE = Path(concic.__file__).resolve().parent
+SLEEP = shutil.which("sleep")  # the fake gits below run with PATH holding only themselves
+
+
+def _git(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(["git", "-C", str(HERE), *args], capture_output=True, text=True)
+
+
+def _revision_from_git() -> str | None:
+    """The independent answer: the two git commands run one after the other, by hand."""
+    head = _git("rev-parse", "HEAD")
+    if head.returncode != 0:
+        return None
+    dirty = _git("status", "--porcelain", "--untracked-files=no").stdout.strip()
+    return head.stdout.strip() + ("-dirty" if dirty else "")
+
+
+def _fake_git(folder: Path, body: str, monkeypatch) -> None:
+    """A ``git`` on PATH that runs ``body`` (a shell script) instead of git."""
+    script = folder / "git"
+    script.write_text("#!/bin/sh\n" + body + "\n")
+    script.chmod(0o755)
+    monkeypatch.setenv("PATH", str(folder))
+
+
+def test_lookup_and_git_revision_name_the_checkout_as_git_does() -> None:
+    want = _revision_from_git()
+    lookup = RevisionLookup()
+    assert lookup.result() == want
+    assert lookup.result() == want  # kept: read twice, asked once
+    assert git_revision() == want
+
+
+def test_a_runs_summary_names_the_revision_git_gives() -> None:
+    scenario = scenario_from_mapping(
+        {
+            "name": "provenance",
+            "plant": "kinematic",
+            "vehicle": {"preset": "tricycle"},
+            "path": {"shape": "line", "length_m": 10.0},
+            "speed": {"speed_mps": 1.0},
+            "controller": {"name": "proportional"},
+            "simulation": {"duration_s": 0.2},
+        },
+        "test_provenance",
+    )
+    result = run_scenario(scenario)
+    assert result.summary["git_revision"] == _revision_from_git()
+
+
+def test_no_git_or_a_failing_git_gives_none(tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.setenv("PATH", str(tmp_path / "nowhere"))
+    assert RevisionLookup().result() is None
+    _fake_git(tmp_path, "echo fatal: not a git repository >&2; exit 128", monkeypatch)
+    assert RevisionLookup().result() is None
+    assert git_revision() is None
+
+
+def test_a_stopped_lookup_does_not_wait_for_git(tmp_path: Path, monkeypatch) -> None:
+    _fake_git(tmp_path, f"{SLEEP} 30; echo abc", monkeypatch)
+    lookup = RevisionLookup()
+    t0 = time.perf_counter()
+    lookup.close()
+    assert time.perf_counter() - t0 < 5.0
+    assert lookup.result() is None
+
+
+def test_git_runs_outside_the_callers_process_group(tmp_path: Path, monkeypatch) -> None:
+    # a Ctrl-C on a terminal goes to the whole foreground group: an interrupted run still
+    # names its revision only if git is not in that group. /proc/PID/stat's fifth field is
+    # the process group; the fake git writes its own there (shell builtins only)
+    _fake_git(
+        tmp_path,
+        f'read line < /proc/$$/stat; echo "$line" > {tmp_path}/stat.$$; echo abc',
+        monkeypatch,
+    )
+    assert RevisionLookup().result() == "abc-dirty"  # the fake answers both commands
+    groups = {int(f.read_text().split(")")[-1].split()[2]) for f in tmp_path.glob("stat.*")}
+    assert len(groups) == 2 and os.getpgid(0) not in groups
