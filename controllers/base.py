@@ -2,8 +2,12 @@
 
 A controller is any object with ``reset(vehicle, path)`` (called once before a
 run; the controller may precompute gains there) and ``__call__(observation)
--> Command``. Controllers see only ``concic.core.types`` objects, never a plant,
-and never subclass a vehicle or plant. Parameters are frozen dataclasses whose
+-> Command``. One whose reset designs something costly may also offer
+``check_fit(vehicle, path)``: reset's refusals (an InputError for a vehicle or
+path it cannot drive) without the design; a scenario's load asks that instead
+of a whole reset (``fit_check``), so the run designs once. Controllers see
+only ``concic.core.types`` objects, never a plant, and never subclass a
+vehicle or plant. Parameters are frozen dataclasses whose
 fields are declared with ``param`` (default, meaning and allowed range), so
 the registry can build them from a scenario's table and refuse bad values.
 """
@@ -136,6 +140,13 @@ def require_layout(vehicle: Vehicle, name: str, allowed: tuple[Layout, ...]) -> 
 
 
 STEERED_LAYOUTS = (Layout.DOUBLE_STEER, Layout.TRICYCLE, Layout.CAR)
+
+
+def fit_check(controller: Any, vehicle: Vehicle, path: Path) -> None:
+    """Refuse (InputError) a vehicle or path the controller cannot drive, before a run:
+    its ``check_fit`` when it has one, else its whole ``reset``."""
+    check = getattr(controller, "check_fit", None)
+    (controller.reset if check is None else check)(vehicle, path)
 
 
 def response_time_s(vehicle: Vehicle, speed_mps: float) -> float:

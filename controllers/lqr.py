@@ -290,9 +290,12 @@ class LqrController:
         gain schedule spans them rather than the vehicle's whole speed range."""
         self.top_speed_mps = float(high_mps)
 
+    def check_fit(self, vehicle: Vehicle, path: Path) -> None:
+        """``reset``'s refusal (a layout it cannot steer) without designing the schedule."""
+        require_layout(vehicle, self.name, self._layouts())
+
     def reset(self, vehicle: Vehicle, path: Path) -> None:
-        layouts = self._layouts()
-        require_layout(vehicle, self.name, layouts)
+        self.check_fit(vehicle, path)
         self.vehicle = vehicle
         self.schedule = speed_schedule(vehicle, self.params, self.design, self.top_speed_mps)
         self.lag_states = self.design_lag_s(vehicle) is not None

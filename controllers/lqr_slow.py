@@ -123,8 +123,12 @@ class SlowLqrController:
     top_speed_mps: float | None = None  # set by plan_speeds; None: the vehicle's top speed
     plan_speeds = LqrController.plan_speeds
 
-    def reset(self, vehicle: Vehicle, path: Path) -> None:
+    def check_fit(self, vehicle: Vehicle, path: Path) -> None:
+        """``reset``'s refusal (a layout it cannot steer) without designing the schedule."""
         require_layout(vehicle, self.name, STEERED_LAYOUTS)
+
+    def reset(self, vehicle: Vehicle, path: Path) -> None:
+        self.check_fit(vehicle, path)
         self.vehicle, self.path = vehicle, path
         self.schedule = speed_schedule(vehicle, self.params, self.design, self.top_speed_mps)
 

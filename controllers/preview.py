@@ -96,8 +96,12 @@ class PreviewController:
     top_speed_mps: float | None = None  # set by plan_speeds; None: the vehicle's top speed
     plan_speeds = LqrController.plan_speeds
 
-    def reset(self, vehicle: Vehicle, path: Path) -> None:
+    def check_fit(self, vehicle: Vehicle, path: Path) -> None:
+        """``reset``'s refusal (a layout it cannot steer) without designing the schedule."""
         require_layout(vehicle, self.name, STEERED_LAYOUTS)
+
+    def reset(self, vehicle: Vehicle, path: Path) -> None:
+        self.check_fit(vehicle, path)
         p = self.params
         self.vehicle, self.path = vehicle, path
         slow = SlowLqrController(

@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from concic.controllers.base import Params, param
+from concic.controllers.base import Params, fit_check, param
 from concic.core.errors import InputError
 from concic.core.types import Command, Observation, SteerCommand
 from concic.paths.base import Path
@@ -305,6 +305,10 @@ class SpeedRegulatedController:
         if plan is not None:
             cap = self.params.max_speed_mps
             plan(low_mps, high_mps if cap is None else min(high_mps, cap))
+
+    def check_fit(self, vehicle: Vehicle, path: Path) -> None:
+        """The inner controller's refusals (its own ``check_fit`` when it has one)."""
+        fit_check(self.inner, vehicle, path)
 
     def reset(self, vehicle: Vehicle, path: Path) -> None:
         self.inner.reset(vehicle, path)

@@ -580,15 +580,19 @@ def _check_controller_fits(source: str, spec: ControllerSpec, vehicle: Vehicle, 
     """Refuse a controller that cannot drive this vehicle (e.g. a steering law on diffdrive).
 
     Controllers check their vehicle in ``reset``; calling it here turns a
-    mid-run failure into a refusal before anything is written.
+    mid-run failure into a refusal before anything is written. One that offers
+    ``check_fit`` (the LQR family) is asked that instead: the same refusals without
+    designing a gain schedule the run designs again for its own speeds.
     """
     from concic.controllers import resolve_controller
+    from concic.controllers.base import fit_check
     from concic.core.threads import single_blas_thread
 
     try:
         folder = scenario_folder(source)
-        with single_blas_thread():  # the controller's design: small Riccati problems
-            resolve_controller(spec.name, dict(spec.params), folder).reset(vehicle, path)
+        controller = resolve_controller(spec.name, dict(spec.params), folder)
+        with single_blas_thread():  # a controller without check_fit designs in its reset
+            fit_check(controller, vehicle, path)
     except InputError as err:
         raise InputError(
             source, "controller.name", f"{spec.name!r} cannot drive this vehicle: {err.message}"
