@@ -374,3 +374,22 @@ def test_speed_profile_along_distance_follows_its_closed_form() -> None:
     np.testing.assert_allclose(
         result.speed_ref_mps, 0.5 + 0.1 * result.s_m[::10][: len(result.speed_ref_mps)], atol=1e-9
     )
+
+
+def test_a_dropped_result_frees_its_buffers_without_the_cycle_collector() -> None:
+    # a reference cycle (run -> flush -> loop -> run) kept every run's ~10 MB of buffers
+    # until the cyclic GC ran, so the next run faulted in fresh pages instead of reusing them
+    import gc
+    import weakref
+
+    scenario = make(initial={"offset_m": 0.1}, simulation={"duration_s": 0.5})
+    gc.collect()
+    gc.disable()
+    try:
+        result = run_scenario(scenario)
+        buffer = result.signals if result.signals.base is None else result.signals.base
+        alive = weakref.ref(buffer)
+        del result, buffer
+        assert alive() is None
+    finally:
+        gc.enable()

@@ -392,7 +392,13 @@ def simulate(
         wall = time.perf_counter() - wall0
         if lookup is not None:  # on every way out, so no git child outlives the run
             revision = lookup.result()
-    return _result(scenario, loop, buf, status, reason, wall, flush, revision, error_text)
+    try:
+        return _result(scenario, loop, buf, status, reason, wall, flush, revision, error_text)
+    finally:
+        # flush closes over the loop, whose observers hold run: without this cycle the run's
+        # buffers go the moment the result does, and the next run reuses their memory
+        # instead of faulting in fresh pages (~2 ms a MB on a sandboxed machine)
+        run.flush = _no_flush
 
 
 def end_status(loop: Any) -> tuple[str, str]:
