@@ -503,9 +503,9 @@ def _result(
     names = loop.signal_names
     # keep only finished, finite rows (a failing block may hold NaN)
     c = buf.col
-    finite = np.all(np.isfinite(buf.signals[: buf.rows, : c["lateral_accel_mps2"] + 1]), axis=1)
-    if not np.all(finite):
-        buf.rows = max(1, int(np.flatnonzero(~finite)[0]))
+    finite = np.isfinite(buf.signals[: buf.rows, : c["lateral_accel_mps2"] + 1])
+    if not finite.all():  # one reduction over the block; the row search only when it fails
+        buf.rows = max(1, int(np.flatnonzero(~finite.all(axis=1))[0]))
     buf.fill_errors(path, buf.rows)
     flush()
     n, m = buf.rows, buf.ctrl
