@@ -10,6 +10,8 @@ import subprocess
 import time
 from pathlib import Path
 
+import pytest
+
 import concic
 from concic.io.provenance import RevisionLookup, git_revision
 from concic.run.runner import run_scenario
@@ -86,11 +88,27 @@ def test_git_runs_outside_the_callers_process_group(tmp_path: Path, monkeypatch)
     # a Ctrl-C on a terminal goes to the whole foreground group: an interrupted run still
     # names its revision only if git is not in that group. /proc/PID/stat's fifth field is
     # the process group; the fake git writes its own there (shell builtins only)
-    _fake_git(
-        tmp_path,
-        f'read line < /proc/$$/stat; echo "$line" > {tmp_path}/stat.$$; echo abc',
-        monkeypatch,
+    body = (
+        f"read line < /proc/$$/stat; echo \"$line\" > {tmp_path}/stat.$$; echo '# branch.oid abc'"
     )
-    assert RevisionLookup().result() == "abc-dirty"  # the fake answers both commands
+    _fake_git(tmp_path, body, monkeypatch)
+    assert RevisionLookup().result() == "abc"
     groups = {int(f.read_text().split(")")[-1].split()[2]) for f in tmp_path.glob("stat.*")}
-    assert len(groups) == 2 and os.getpgid(0) not in groups
+    assert len(groups) == 1 and os.getpgid(0) not in groups
+
+
+@pytest.mark.parametrize(
+    ("output", "want"),
+    [
+        ("# branch.oid 1234abcd\n# branch.head main\n", "1234abcd"),
+        ("# branch.oid 1234abcd\n# branch.head main\n1 .M N... 100644 x.py\n", "1234abcd-dirty"),
+        ("# branch.oid 1234abcd\n# branch.head (detached)\nu UU N... a.py\n", "1234abcd-dirty"),
+        ("# branch.oid (initial)\n# branch.head main\n", None),
+        ("", None),
+    ],
+    ids=["clean", "modified", "detached_unmerged", "no_commit_yet", "nothing"],
+)
+def test_the_status_lines_give_commit_and_dirty_flag(tmp_path, monkeypatch, output, want):
+    (tmp_path / "out.txt").write_text(output)
+    _fake_git(tmp_path, f'while read -r l; do echo "$l"; done < {tmp_path}/out.txt', monkeypatch)
+    assert RevisionLookup().result() == want

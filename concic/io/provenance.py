@@ -7,72 +7,75 @@ from pathlib import Path
 
 GIT_TIMEOUT_S = 5.0
 
-# the commit, and whether tracked files differ from it (any output: dirty)
-_COMMANDS = (("rev-parse", "HEAD"), ("status", "--porcelain", "--untracked-files=no"))
+# one git process answers both questions: the commit ("# branch.oid <sha>", "(initial)"
+# before the first commit) and whether tracked files differ from it (any entry line)
+_STATUS = ("status", "--porcelain=v2", "--branch", "--untracked-files=no")
 
 
 class RevisionLookup:
     """``git_revision``'s answer, asked for when the object is made and read by ``result``.
 
-    The two git commands (a few ms each, more on a busy machine) run as child processes in
-    the meantime, so a caller that starts the lookup before a simulation and reads it after
-    does not wait for git. The answer is kept by the object: ``result`` asks git once.
+    git runs as a child process in the meantime (a few ms, more on a busy machine), so a
+    caller that starts the lookup before a simulation and reads it after does not wait for
+    it. The answer is kept by the object: ``result`` asks git once.
     """
 
     def __init__(self) -> None:
         here = Path(__file__).resolve().parent
         self._answer: str | None = None
         self._done = False
-        self._children: list[subprocess.Popen] = []
+        self._child: subprocess.Popen | None = None
         try:
-            for args in _COMMANDS:
-                self._children.append(
-                    subprocess.Popen(
-                        ["git", "-C", str(here), *args],
-                        stdout=subprocess.PIPE,
-                        stderr=subprocess.DEVNULL,
-                        stdin=subprocess.DEVNULL,
-                        text=True,
-                        # a Ctrl-C or SIGTERM to the terminal's process group is the run's to
-                        # handle: it must not kill git and leave an interrupted run unnamed
-                        start_new_session=True,
-                    )
-                )
+            self._child = subprocess.Popen(
+                ["git", "-C", str(here), *_STATUS],
+                stdout=subprocess.PIPE,
+                stderr=subprocess.DEVNULL,
+                stdin=subprocess.DEVNULL,
+                text=True,
+                # a Ctrl-C or SIGTERM to the terminal's process group is the run's to handle:
+                # it must not kill git and leave an interrupted run unnamed
+                start_new_session=True,
+            )
         except OSError:  # no git on this machine
-            self.close()
             self._done = True
 
     def result(self) -> str | None:
         """The checkout's commit (with ``-dirty`` when modified), or None outside a checkout."""
-        if self._done:
+        if self._done or self._child is None:
             return self._answer
-        outputs = []
         try:
-            for child in self._children:
-                out, _ = child.communicate(timeout=GIT_TIMEOUT_S)
-                if child.returncode != 0:  # not a checkout, or git refused
-                    outputs = None
-                    break
-                outputs.append(out.strip())
+            out, _ = self._child.communicate(timeout=GIT_TIMEOUT_S)
         except (OSError, subprocess.SubprocessError):
-            outputs = None
+            out = None
+        ok = self._child.returncode == 0  # not a checkout, or git refused: no answer
         self.close()
-        self._done = True
-        if outputs is not None:
-            rev, dirty = outputs
-            self._answer = f"{rev}-dirty" if dirty else rev
+        if ok and out is not None:
+            self._answer = _revision(out.splitlines())
         return self._answer
 
     def close(self) -> None:
-        """Stop the commands still running (a run that ended without a summary) and reap them."""
-        for child in self._children:
+        """Stop git if it still runs (a run that ended without a summary) and reap it."""
+        child, self._child = self._child, None
+        if child is not None:
             if child.poll() is None:
                 child.kill()
                 child.wait()
             if child.stdout is not None:
                 child.stdout.close()
-        self._children = []
         self._done = True  # stopped: no answer (None) unless ``result`` had one
+
+
+def _revision(lines: list[str]) -> str | None:
+    commit = None
+    dirty = False
+    for line in lines:
+        if line.startswith("# branch.oid "):
+            commit = line.removeprefix("# branch.oid ").strip()
+        elif line and not line.startswith("#"):
+            dirty = True
+    if commit is None or commit == "(initial)":  # no commit yet: nothing to name
+        return None
+    return f"{commit}-dirty" if dirty else commit
 
 
 def git_revision() -> str | None:
