@@ -33,7 +33,7 @@ import numpy as np
 from concic.core.errors import InputError, ParameterError, SimulationError
 from concic.core.threads import single_blas_thread
 from concic.core.types import Observation, SteerCommand, signal_names, state_to_row
-from concic.io.provenance import git_revision
+from concic.io.provenance import RevisionLookup, git_revision
 from concic.paths.projection import project_rows
 from concic.run.inputs import (
     ErrorSensor,
@@ -402,6 +402,8 @@ def simulate(
     run.recording = recorder is not None
     run.on_control_step = on_control_step
     error_text = None
+    # the summary's git revision: the lookup runs alongside the loop, not after it
+    lookup = RevisionLookup() if revision is False else None
     wall0 = time.perf_counter()
     try:
         with single_blas_thread():
@@ -423,8 +425,16 @@ def simulate(
         error_text = traceback.format_exc()
     finally:
         run.bar.close()
-    wall = time.perf_counter() - wall0
-    return _result(scenario, loop, buf, status, reason, wall, flush, revision, error_text)
+        wall = time.perf_counter() - wall0
+        if lookup is not None:  # on every way out, so no git child outlives the run
+            revision = lookup.result()
+    try:
+        return _result(scenario, loop, buf, status, reason, wall, flush, revision, error_text)
+    finally:
+        # flush closes over the loop, whose observers hold run: without this cycle the run's
+        # buffers go the moment the result does, and the next run reuses their memory
+        # instead of faulting in fresh pages (~2 ms a MB on a sandboxed machine)
+        run.flush = _no_flush
 
 
 def end_status(loop: Any) -> tuple[str, str]:
@@ -535,9 +545,9 @@ def _result(
     names = loop.signal_names
     # keep only finished, finite rows (a failing block may hold NaN)
     c = buf.col
-    finite = np.all(np.isfinite(buf.signals[: buf.rows, : c["lateral_accel_mps2"] + 1]), axis=1)
-    if not np.all(finite):
-        buf.rows = max(1, int(np.flatnonzero(~finite)[0]))
+    finite = np.isfinite(buf.signals[: buf.rows, : c["lateral_accel_mps2"] + 1])
+    if not finite.all():  # one reduction over the block; the row search only when it fails
+        buf.rows = max(1, int(np.flatnonzero(~finite.all(axis=1))[0]))
     buf.fill_errors(path, buf.rows)
     flush()
     n, m = buf.rows, buf.ctrl
