@@ -117,6 +117,23 @@ CASES = {
             "simulation.control_dt_s=0.02",
         ),
     ),
+    "mujoco car: two steered front wheels": (
+        "circle.toml",
+        (
+            "vehicle.preset=car_us",
+            "speed.speed_mps=8",
+            "path.radius_m=60",
+            "simulation.duration_s=3",
+        ),
+    ),
+    "one physics step per control step": (
+        "circle.toml",
+        ("plant=nonlinear3", "simulation.control_dt_s=0.001", "simulation.duration_s=1"),
+    ),
+    "linear2 figure eight, lag-aware": (
+        "figure_eight.toml",
+        ("controller.name=lqr_lag", "plant=linear2", "simulation.duration_s=12"),
+    ),
     "left the path": (
         "circle.toml",
         (
