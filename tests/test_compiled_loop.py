@@ -221,6 +221,19 @@ def test_an_observer_that_needs_every_step_gets_every_step():
     assert sensor.steps == 100
 
 
+def test_an_observer_added_after_the_reset_that_needs_every_step_gets_every_step():
+    scenario = load_scenario(
+        scenarios_dir() / "circle.toml", ("plant=nonlinear3", "simulation.duration_s=1")
+    )
+    loop, _ = build_loop(scenario)
+    loop.reset()
+    assert loop.compiled_reason is None
+    sensor = _Sensor()
+    loop.add_observer(sensor)
+    loop.advance()
+    assert "every step" in loop.compiled_reason and sensor.steps == 100
+
+
 def _circle_loop(plant_kind: str, compiled: bool, **kw) -> ClosedLoop:
     from concic.plants import make_plant
 

@@ -160,6 +160,17 @@ def command_row(command: Command) -> tuple[tuple[str, ...], tuple[float, ...]]:
     )
 
 
+_EVERY_STEP = "an observer needs every step"
+
+
+def _takes_blocks(observer: Any) -> bool:
+    """Whether the observer can follow compiled blocks: it has no ``on_step``, or it takes
+    ``on_block`` too (and does not turn that off with ``takes_blocks``)."""
+    if not hasattr(observer, "on_step"):
+        return True
+    return bool(getattr(observer, "takes_blocks", hasattr(observer, "on_block")))
+
+
 def _check_finite(state: VehicleState) -> None:
     # one test for six numbers: a NaN or an infinity in any of them makes the sum non-finite
     total = (
@@ -227,6 +238,7 @@ class ClosedLoop:
         self._disturbance = disturbance
         self._observers: list[Any] = []
         self._step_hooks: list[Callable[[ClosedLoop, StepResult], None]] = []
+        self._compiled: Any = None
         for observer in observers:
             self.add_observer(observer)
         self.signal_names = signal_names(tuple(plant.wheel_names))
@@ -242,7 +254,6 @@ class ClosedLoop:
         self.stop_reason: str | None = None
         self._tracker: PathTracker | None = None
         self._allow_compiled = compiled_steps
-        self._compiled: Any = None
         self.compiled_reason: str | None = "not reset yet"
 
     # --- the Environment shape ------------------------------------------------------
@@ -259,6 +270,8 @@ class ClosedLoop:
         hook = getattr(observer, "on_step", None)
         if hook is not None:
             self._step_hooks.append(hook)
+            if self._compiled is not None and not _takes_blocks(observer):
+                self._compiled, self.compiled_reason = None, _EVERY_STEP
 
     def reset(self, seed: int | None = None) -> Observation:
         """Start over at t = 0; ``seed`` reseeds a controller or sensor that takes one.
@@ -360,12 +373,8 @@ class ClosedLoop:
         speed = self.speed_mps if ref is None else getattr(ref, "constant_mps", None)
         if speed is None:
             return None, "the speed reference varies"
-        if any(
-            not getattr(o, "takes_blocks", hasattr(o, "on_block"))
-            for o in self._observers
-            if hasattr(o, "on_step")
-        ):
-            return None, "an observer needs every step"
+        if not all(_takes_blocks(o) for o in self._observers):
+            return None, _EVERY_STEP
         if not isinstance(self.path, Path) or getattr(self.plant, "steer_block", None) is None:
             return None, "the plant or path has no compiled form"
         from concic.run.compiled_loop import CompiledSteps
