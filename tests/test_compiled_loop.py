@@ -286,6 +286,17 @@ class _Faster:
         return self.constant_mps
 
 
+@pytest.mark.parametrize("bad", [-1, 2.5, "10"])
+def test_advance_refuses_a_step_count_that_is_not_a_whole_number(bad):
+    from concic.core.errors import InputError
+
+    loop = _circle_loop("kinematic", compiled=True)
+    loop.reset()
+    with pytest.raises(InputError, match="max_steps"):
+        loop.advance(bad)
+    assert loop.advance(0) == 0 and loop.step_count == 0
+
+
 @pytest.mark.parametrize("plant_kind", ["nonlinear3", "mujoco"])
 def test_a_plant_failing_inside_a_block_raises_what_step_raises(plant_kind):
     """The plant's speed bound lowered to 1.1 m/s while the reference asks 1.3 m/s: the

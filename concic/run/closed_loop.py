@@ -349,8 +349,12 @@ class ClosedLoop:
         """
         if self._tracker is None:
             raise RuntimeError("call reset() before advance()")
+        if max_steps is not None and not (isinstance(max_steps, int) and max_steps >= 0):
+            raise InputError(
+                "closed loop", "max_steps", f"must be a whole number >= 0, got {max_steps!r}"
+            )
         start = self.step_count
-        limit = self.n_steps if max_steps is None else start + int(max_steps)
+        limit = self.n_steps if max_steps is None else start + max_steps
         while self.stop_reason is None and self.step_count < limit:
             if self._compiled is None or not self._run_block(limit - self.step_count):
                 self.step()
