@@ -295,6 +295,7 @@ def test_advance_refuses_a_step_count_that_is_not_a_whole_number(bad):
     with pytest.raises(InputError, match="max_steps"):
         loop.advance(bad)
     assert loop.advance(0) == 0 and loop.step_count == 0
+    assert loop.advance(np.int64(3)) == 3
 
 
 @pytest.mark.parametrize("plant_kind", ["nonlinear3", "mujoco"])

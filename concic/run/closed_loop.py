@@ -48,6 +48,7 @@ being the one that would follow); ``Hooks`` adapts the older callbacks.
 from __future__ import annotations
 
 import math
+import operator
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -158,6 +159,17 @@ def command_row(command: Command) -> tuple[tuple[str, ...], tuple[float, ...]]:
     raise TypeError(
         f"a controller must return a SteerCommand or WheelSpeedCommand, got {command!r}"
     )
+
+
+def _step_count(n: Any) -> int:
+    """n as a whole number of steps >= 0 (numpy's integers too), else InputError."""
+    try:
+        count = operator.index(n)
+    except TypeError:
+        count = -1
+    if count < 0:
+        raise InputError("closed loop", "max_steps", f"must be a whole number >= 0, got {n!r}")
+    return count
 
 
 _EVERY_STEP = "an observer needs every step"
@@ -349,12 +361,8 @@ class ClosedLoop:
         """
         if self._tracker is None:
             raise RuntimeError("call reset() before advance()")
-        if max_steps is not None and not (isinstance(max_steps, int) and max_steps >= 0):
-            raise InputError(
-                "closed loop", "max_steps", f"must be a whole number >= 0, got {max_steps!r}"
-            )
         start = self.step_count
-        limit = self.n_steps if max_steps is None else start + max_steps
+        limit = self.n_steps if max_steps is None else start + _step_count(max_steps)
         while self.stop_reason is None and self.step_count < limit:
             if self._compiled is None or not self._run_block(limit - self.step_count):
                 self.step()
