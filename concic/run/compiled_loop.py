@@ -258,9 +258,9 @@ class BlockOutcome:
 class CompiledSteps:
     """A loop's block buffers and the kernel arguments that stay fixed over a run.
 
-    ``run(loop, max_steps)`` runs one block from the loop's current observation and
-    returns the ``StepBlock`` and its ``BlockOutcome``; ``ClosedLoop.advance`` takes the
-    loop's state from it.
+    ``set_rules`` takes the loop's speed reference and stop rules once; ``run`` runs one
+    block from the loop's current state and errors and returns the ``StepBlock`` and its
+    ``BlockOutcome``, from which ``ClosedLoop.advance`` takes the loop's new state.
     """
 
     def __init__(self, law, path, steps_per_control: int, n_signals: int, window_m: float):
