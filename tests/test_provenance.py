@@ -112,3 +112,30 @@ def test_the_status_lines_give_commit_and_dirty_flag(tmp_path, monkeypatch, outp
     (tmp_path / "out.txt").write_text(output)
     _fake_git(tmp_path, f'while read -r l; do echo "$l"; done < {tmp_path}/out.txt', monkeypatch)
     assert RevisionLookup().result() == want
+
+
+def test_a_package_installed_inside_another_repository_names_no_revision(tmp_path: Path):
+    """A project's .venv inside its own git repository: the installed package must not take
+    that repository's commit for concic's; a checkout laid out as concic's (the package at
+    its top level) is named."""
+    project = tmp_path / "project"
+    installed = project / ".venv" / "lib" / "python3.11" / "site-packages" / "concic"
+    checkout_package = project / "concic"
+    for folder in (installed, checkout_package):
+        folder.mkdir(parents=True)
+        (folder / "__init__.py").write_text("")
+
+    def git(*args: str) -> str:
+        ident = ("-c", "user.name=t", "-c", "user.email=t@t")
+        done = subprocess.run(
+            ["git", "-C", str(project), *ident, *args], capture_output=True, text=True
+        )
+        assert done.returncode == 0, done.stderr
+        return done.stdout.strip()
+
+    git("init", "-q")
+    git("add", "concic/__init__.py")
+    git("commit", "-q", "-m", "one")
+    commit = git("rev-parse", "HEAD")
+    assert RevisionLookup(installed).result() is None
+    assert RevisionLookup(checkout_package).result() == commit

@@ -20,14 +20,21 @@ class RevisionLookup:
     it. The answer is kept by the object: ``result`` asks git once.
     """
 
-    def __init__(self) -> None:
-        here = Path(__file__).resolve().parent
+    def __init__(self, package_dir: Path | None = None) -> None:
+        package = Path(__file__).resolve().parents[1] if package_dir is None else package_dir
         self._answer: str | None = None
         self._done = False
         self._child: subprocess.Popen | None = None
+        # only a checkout of concic itself has an answer: its top level holds the package
+        # (and .git). An installed package sits in site-packages, which may well lie inside
+        # some other repository (a project's .venv): git would name that one's commit.
+        checkout = package.parent
+        if not (checkout / ".git").exists():
+            self._done = True
+            return
         try:
             self._child = subprocess.Popen(
-                ["git", "-C", str(here), *_STATUS],
+                ["git", "-C", str(checkout), *_STATUS],
                 stdout=subprocess.PIPE,
                 stderr=subprocess.DEVNULL,
                 stdin=subprocess.DEVNULL,
