@@ -41,11 +41,23 @@ ARRAYS = (
 )
 
 
+class _Blocks:
+    """Counts the compiled blocks a loop ran."""
+
+    count = 0
+
+    def on_block(self, loop, block) -> None:
+        self.count += 1
+
+
 def _both(scenario):
-    """The scenario run with compiled steps and with Python steps: (results, loops)."""
+    """The scenario run with compiled steps and with Python steps: (results, loops); each
+    loop's ``blocks`` counts the compiled blocks it ran."""
     runs = []
     for compiled in (True, False):
-        built = build_loop(scenario, compiled_steps=compiled)
+        blocks = _Blocks()
+        built = build_loop(scenario, compiled_steps=compiled, observers=(blocks,))
+        built[0].blocks = blocks
         runs.append((simulate(scenario, built=built), built[0]))
     return runs
 
@@ -138,7 +150,8 @@ CASES = {
         "circle.toml",
         (
             "plant=nonlinear3",
-            "initial.offset_m=-0.5",
+            "initial.offset_m=-0.2",
+            "initial.heading_error_rad=-0.8",
             "simulation.max_offset_m=0.3",
             "simulation.duration_s=5",
         ),
@@ -157,6 +170,7 @@ def test_compiled_steps_give_the_python_loops_numbers_bit_for_bit(case):
     (fast, fast_loop), (slow, slow_loop) = _both(scenario)
     assert fast_loop.compiled_reason is None, fast_loop.compiled_reason
     assert slow_loop.compiled_reason == "compiled steps turned off"
+    assert fast_loop.blocks.count > 0 and slow_loop.blocks.count == 0
     _assert_same_run(fast, slow)
 
 
@@ -168,14 +182,14 @@ def test_an_open_path_end_stops_the_compiled_run_where_the_python_one_stops():
 
 
 def test_a_stop_rule_ends_the_compiled_run_where_the_python_one_ends():
-    scenario = load_scenario(
-        scenarios_dir() / "circle.toml",
-        ("plant=nonlinear3", "initial.offset_m=-0.5", "simulation.max_offset_m=0.3"),
-    )
-    (fast, _), (slow, _) = _both(scenario)
-    # the run really stopped early, on the offset bound
-    assert fast.status == "left_path" and fast.end_time_s < scenario.simulation.duration_s
-    assert abs(fast.offset_m[-1]) > 0.3
+    # 0.2 m outside the circle, heading 0.8 rad further out: the offset passes 0.3 m on the way
+    scenario = load_scenario(scenarios_dir() / "circle.toml", CASES["left the path"][1])
+    (fast, loop), (slow, _) = _both(scenario)
+    # the run really stopped on the offset bound, inside a block, after steps within the bound
+    assert fast.status == "left_path" and 0.05 < fast.end_time_s < 1.0
+    at_control = fast.measured_offset_m  # the control instants, where the bound is checked
+    assert abs(fast.offset_m[-1]) > 0.3 and np.all(np.abs(at_control[:-1]) <= 0.3)
+    assert loop.blocks.count > 0
     _assert_same_run(fast, slow)
 
 
@@ -197,17 +211,22 @@ class _Sensor:
         (("disturbances.side_wind_n=5",), "external forces"),
         (("speed.mode=curvature", "speed.max_speed_mps=1.5"), "speed reference"),
         (("controller.name=stanley",), "no compiled law"),
+        (('plant_options.integrator="solve_ivp"',), "cannot be stepped by compiled code"),
+        (("plant=nonlinear4w",), "cannot be stepped by compiled code"),
+        (('vehicle.overrides.tyre_model="fiala"', "plant=nonlinear3"), "cannot be stepped"),
+        (("plant=mujoco", "plant_options.compiled_loop=false"), "cannot be stepped"),
     ],
 )
 def test_what_the_blocks_do_not_model_runs_in_python(overrides, reason):
     scenario = load_scenario(
         scenarios_dir() / "circle.toml", ("plant=kinematic", "simulation.duration_s=1", *overrides)
     )
-    loop, run = build_loop(scenario)
+    blocks = _Blocks()
+    loop, run = build_loop(scenario, observers=(blocks,))
     result = simulate(scenario, built=(loop, run))
     assert result.status == "completed"
     assert loop.compiled_reason is not None and reason in loop.compiled_reason
-    assert len(result.control_time_s) == 100
+    assert len(result.control_time_s) == 100 and blocks.count == 0
 
 
 def test_an_observer_that_needs_every_step_gets_every_step():

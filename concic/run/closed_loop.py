@@ -387,8 +387,15 @@ class ClosedLoop:
             return None, "the speed reference varies"
         if not all(_takes_blocks(o) for o in self._observers):
             return None, _EVERY_STEP
-        if not isinstance(self.path, Path) or getattr(self.plant, "steer_block", None) is None:
-            return None, "the plant or path has no compiled form"
+        if not isinstance(self.path, Path):
+            return None, "the path is not a concic Path (no node table for the kernels)"
+        binding = getattr(self.plant, "steer_block", None)
+        if binding is None or binding() is None:
+            return None, (
+                f"the plant ({type(self.plant).__name__}) cannot be stepped by compiled code "
+                "here (solve_ivp or a tyre model the kernels lack, a stiff model on LSODA, "
+                "the MuJoCo plant's compiled_loop off, nonlinear4w, or a wheel-speed layout)"
+            )
         from concic.run.compiled_loop import CompiledSteps
 
         compiled = CompiledSteps(
