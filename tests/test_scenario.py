@@ -108,7 +108,30 @@ REFUSALS = {
         "cannot drive this vehicle: needs a double_steer",
     ),
     "bad path field": ({"path__length_m": 0.0}, "path.length_m", "> 0"),
+    "a start already past the offset bound": (
+        {"initial__offset_m": 0.5, "simulation__max_offset_m": 0.3},
+        "initial.offset_m",
+        "within simulation.max_offset_m",
+    ),
 }
+
+
+def test_an_override_of_a_vehicle_file_is_the_scenarios_refusal(tmp_path: Path) -> None:
+    """The vehicle file holds a good mass; the scenario's override of it is the bad value, so
+    the scenario (and its overrides field) is named, not the file; a bad value in the file
+    itself is still the file's."""
+    vehicle = tmp_path / "agv.toml"
+    vehicle.write_text('base = "concic3"\nmass_kg = 600.0\n')
+    data = edited(vehicle={"file": "agv.toml", "overrides": {"mass_kg": -3.0}})
+    path = write(tmp_path, data)
+    with pytest.raises(InputError) as info:
+        load_scenario(path)
+    assert str(info.value).startswith(str(path)) and info.value.field == "vehicle.overrides.mass_kg"
+    vehicle.write_text('base = "concic3"\nmass_kg = -600.0\n')
+    path = write(tmp_path, edited(vehicle={"file": "agv.toml"}))
+    with pytest.raises(InputError) as info:
+        load_scenario(path)
+    assert info.value.source == str(vehicle) and info.value.field == "mass_kg"
 
 
 @pytest.mark.parametrize("case", sorted(REFUSALS))

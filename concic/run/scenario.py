@@ -536,7 +536,8 @@ def _parse_vehicle(source: str, data: Any, base_dir: Path) -> tuple[VehicleSpec,
         field_name = (
             err.field if err.field.startswith("vehicle") else f"vehicle.overrides.{err.field}"
         )
-        if spec.file is not None and err.source == spec.file:
+        # the file's own value is the file's to answer for; an override, the scenario's
+        if spec.file is not None and err.source == spec.file and err.field not in spec.overrides:
             raise
         raise InputError(source, field_name, err.message) from None
     return spec, vehicle
@@ -765,6 +766,14 @@ def scenario_from_mapping(
             source,
             "disturbances.steer_offset_rad",
             "must be 0 for a diffdrive vehicle (no steering)",
+        )
+    bound = simulation.max_offset_m
+    if bound is not None and abs(initial.offset_m) > bound:
+        raise InputError(
+            source,
+            "initial.offset_m",
+            f"must be within simulation.max_offset_m (|offset| <= {bound:g} m): the run would "
+            f"leave the path at t = 0, got {initial.offset_m:g}",
         )
     if speed.mode == "constant" and speed.speed_mps > vehicle.max_speed_mps:
         raise InputError(
