@@ -8,6 +8,8 @@ never loads MuJoCo.
 from __future__ import annotations
 
 import importlib
+import inspect
+import typing
 from typing import Any
 
 from concic.core.errors import InputError
@@ -26,9 +28,41 @@ PLANT_KINDS: dict[str, tuple[str, str]] = {
 }
 
 
+# options a kind's factory sets itself (nonlinear3 and nonlinear2 are one class, roll on/off)
+FIXED_BY_KIND: dict[str, tuple[str, ...]] = {"nonlinear3": ("roll",), "nonlinear2": ("roll",)}
+
+
 def make_plant(kind: str, vehicle: Vehicle, physics_dt_s: float = 0.001, **options: Any) -> Plant:
-    """Build a plant of the named kind for ``vehicle``."""
+    """Build a plant of the named kind for ``vehicle``; an option the plant does not take is
+    refused by name (``InputError`` on the field ``options.<name>``) with the ones it takes."""
     if kind not in PLANT_KINDS:
         raise InputError("plant", "kind", f"must be one of {', '.join(PLANT_KINDS)}, got {kind!r}")
     module_name, factory = PLANT_KINDS[kind]
-    return getattr(importlib.import_module(module_name), factory)(vehicle, physics_dt_s, **options)
+    make = getattr(importlib.import_module(module_name), factory)
+    unknown = sorted(set(options) - set(plant_options(kind)))
+    if unknown:
+        raise InputError(
+            "plant",
+            f"options.{unknown[0]}",
+            f"{kind!r} takes no option {unknown[0]!r}; it takes: {', '.join(plant_options(kind))}",
+        )
+    return make(vehicle, physics_dt_s, **options)
+
+
+def plant_options(kind: str) -> tuple[str, ...]:
+    """The options (keyword arguments with a default) the plant kind's class takes, read from
+    the ``__init__`` of every class its factory's return type is built from."""
+    module_name, factory = PLANT_KINDS[kind]
+    make = getattr(importlib.import_module(module_name), factory)
+    built = typing.get_type_hints(make)["return"]
+    fixed = FIXED_BY_KIND.get(kind, ())
+    names: list[str] = []
+    for cls in built.__mro__:
+        init = cls.__dict__.get("__init__")
+        if init is None:
+            continue
+        for p in inspect.signature(init).parameters.values():
+            takes = p.kind is p.KEYWORD_ONLY and p.default is not p.empty
+            if takes and p.name not in names and p.name not in fixed:
+                names.append(p.name)
+    return tuple(names)

@@ -96,7 +96,7 @@ def make_scenario_plant(scenario: Scenario) -> Any:
         )
     except InputError as err:
         raise InputError(scenario.source, plant_field(scenario, err.field), err.message) from None
-    except TypeError as err:  # an option the plant does not take
+    except TypeError as err:  # an option of the wrong type the plant's code tripped on
         raise InputError(scenario.source, "plant_options", str(err).splitlines()[0]) from None
 
 
@@ -107,6 +107,8 @@ def plant_field(scenario: Scenario, field: str) -> str:
 
     if field in scenario.plant_options:
         return f"plant_options.{field}"
+    if field.startswith("options."):  # an option the plant does not take
+        return f"plant_{field}"
     if field == "physics_dt_s":
         return "simulation.physics_dt_s"
     if field in vehicle_fields():
