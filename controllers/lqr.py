@@ -355,7 +355,7 @@ class LqrController:
         kind = type(self)
         overridden = any(
             getattr(kind, name) is not getattr(base, name)
-            for name in ("__call__", "_steer", "measured_values", "feedforward_curvatures")
+            for name in ("__call__", "steer", "_steer", "measured_values", "feedforward_curvatures")
         )
         if overridden or getattr(self, "schedule", None) is None:
             return None
@@ -378,7 +378,9 @@ class LqrController:
         )
 
     def __call__(self, observation: Observation) -> SteerCommand:
-        u = self._steer(observation)
+        # a subclass's own ``steer`` (the documented unclipped angles) is the law it asks for
+        own = type(self).steer is not LqrController.steer
+        u = list(self.steer(observation)) if own else self._steer(observation)
         rear = u[1] if self.double_steer else 0.0
         vehicle = self.vehicle
         return make_steer_command(

@@ -396,9 +396,23 @@ def test_a_subclass_that_changes_the_law_offers_no_compiled_law():
             cmd = super().__call__(observation)
             return type(cmd)(cmd.front_steer_rad + 0.01, 0.0, cmd.speed_mps)
 
+    class Softer(LqrController):
+        def steer(self, observation):
+            return 0.5 * super().steer(observation)
+
     ctrl = Shifted()
     ctrl.reset(PRESETS["concic3"], circle(3.0))
     assert ctrl.compiled_law() is None
+    # an own steer() is the law: half the plain LQR's angle, and no compiled law
+    softer, plain = Softer(), LqrController()
+    for c in (softer, plain):
+        c.reset(PRESETS["concic3"], circle(3.0))
+    assert softer.compiled_law() is None
+    state = make_vehicle_state(
+        0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, (), (), (), (), (), 0.0
+    )
+    obs = make_observation(0.0, state, make_path_errors(1.0, 0.05, 0.02, 0.0, 0.0), (), 1.0, 9.0)
+    assert softer(obs).front_steer_rad == 0.5 * plain(obs).front_steer_rad != 0.0
     plain = LqrController()
     plain.reset(PRESETS["concic3"], circle(3.0))
     assert plain.compiled_law() is not None
