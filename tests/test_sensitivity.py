@@ -450,8 +450,18 @@ def test_cli_scenario_missing_file_and_both_sources(tmp_path, capsys):
 
 
 def test_nominal_run_that_leaves_the_path_is_a_simulation_error(tmp_path, capsys):
+    from concic.run.runner import run_scenario
+    from concic.run.scenario import load_scenario
+
+    # the lane change pulls the offset out as the path turns away; a bound at half the
+    # largest |offset| of the unbounded run is crossed on the way (a start beyond the bound
+    # is refused before anything runs)
+    free = run_scenario(
+        load_scenario(write_scenario(tmp_path, "kinematic", LANE_CHANGE, 2.0, offset_m=0.0))
+    )
+    bound = 0.5 * float(abs(free.offset_m).max())
     sc = write_scenario(
-        tmp_path, "kinematic", LANE_CHANGE, duration_s=2.0, offset_m=0.3, extra="max_offset_m = 0.2"
+        tmp_path, "kinematic", LANE_CHANGE, 2.0, offset_m=0.0, extra=f"max_offset_m = {bound}"
     )
     assert main(["sensitivity", "--scenario", str(sc)]) == 3
     err = capsys.readouterr().err.strip()
