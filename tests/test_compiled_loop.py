@@ -67,7 +67,7 @@ def _summary_without_wall_time(summary: dict) -> dict:
     for key, value in summary.items():
         if isinstance(value, dict):
             value = _summary_without_wall_time(value)
-        if key not in ("wall_time_s", "real_time_factor"):
+        if key not in ("wall_time_s", "real_time_factor", "compiled_steps", "python_steps_reason"):
             out[key] = value
     return out
 
@@ -171,6 +171,8 @@ def test_compiled_steps_give_the_python_loops_numbers_bit_for_bit(case):
     assert fast_loop.compiled_reason is None, fast_loop.compiled_reason
     assert slow_loop.compiled_reason == "compiled steps turned off"
     assert fast_loop.blocks.count > 0 and slow_loop.blocks.count == 0
+    assert fast.summary["compiled_steps"] and fast.summary["python_steps_reason"] is None
+    assert not slow.summary["compiled_steps"]
     _assert_same_run(fast, slow)
 
 
@@ -227,6 +229,8 @@ def test_what_the_blocks_do_not_model_runs_in_python(overrides, reason):
     assert result.status == "completed"
     assert loop.compiled_reason is not None and reason in loop.compiled_reason
     assert len(result.control_time_s) == 100 and blocks.count == 0
+    assert not result.summary["compiled_steps"]
+    assert reason in result.summary["python_steps_reason"]
 
 
 def test_an_observer_that_needs_every_step_gets_every_step():

@@ -129,6 +129,8 @@ def summarize(result: RunResult, revision: str | bool | None = False) -> dict[st
         "path_completion": float(completion),
         "wall_time_s": result.wall_time_s,
         "real_time_factor": sim_time / result.wall_time_s if result.wall_time_s > 0 else None,
+        "compiled_steps": result.python_steps_reason is None,
+        "python_steps_reason": result.python_steps_reason,
         "seed": result.scenario.seed,
         "concic_version": concic.__version__,
         "git_revision": git_revision() if revision is False else revision,

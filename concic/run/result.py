@@ -58,6 +58,8 @@ class RunResult:
     travelled_m: float
     wall_time_s: float
     steps_per_control: int = 1  # physics steps per control step (the plant's)
+    # why the control steps ran in Python (None: in compiled blocks, concic.run.compiled_loop)
+    python_steps_reason: str | None = None
     summary: dict[str, Any] = field(default_factory=dict)
     run_dir: Path | None = None
     traceback_text: str | None = None  # an ``error`` run's traceback

@@ -588,6 +588,7 @@ def _result(
         travelled_m=travelled,
         wall_time_s=wall,
         steps_per_control=loop.steps_per_control,
+        python_steps_reason=loop.compiled_reason,
         traceback_text=error_text,
     )
     result.plausibility = check_plausibility(result.time_s, result.signals, names, scenario.vehicle)

@@ -201,5 +201,15 @@ def format_summary(s: dict[str, Any]) -> str:
             f"  progress    {_progress(s['path_completion'])} in "
             f"{s['end_time_s']:.2f} s simulated, {s['wall_time_s']:.2f} s wall "
             f"(real-time factor {_fmt(s['real_time_factor'], digits=3, none='n/a')})",
+            f"  loop        {_loop(s)}",
         ]
     )
+
+
+def _loop(s: dict) -> str:
+    """How the control steps ran (an older summary does not say)."""
+    if "compiled_steps" not in s:
+        return "n/a"
+    if s["compiled_steps"]:
+        return "control steps compiled (ClosedLoop.advance)"
+    return f"control steps in Python: {s['python_steps_reason']}"
