@@ -50,19 +50,24 @@ def make_plant(kind: str, vehicle: Vehicle, physics_dt_s: float = 0.001, **optio
 
 
 def plant_options(kind: str) -> tuple[str, ...]:
-    """The options (keyword arguments with a default) the plant kind's class takes, read from
-    the ``__init__`` of every class its factory's return type is built from."""
+    """The options the plant kind takes (``plant_option_defaults``' names)."""
+    return tuple(plant_option_defaults(kind))
+
+
+def plant_option_defaults(kind: str) -> dict[str, Any]:
+    """Option -> default of the plant kind: the keyword-only arguments with a default of every
+    ``__init__`` the factory's return type is built from (less those the kind fixes)."""
     module_name, factory = PLANT_KINDS[kind]
     make = getattr(importlib.import_module(module_name), factory)
     built = typing.get_type_hints(make)["return"]
     fixed = FIXED_BY_KIND.get(kind, ())
-    names: list[str] = []
+    found: dict[str, Any] = {}
     for cls in built.__mro__:
         init = cls.__dict__.get("__init__")
         if init is None:
             continue
         for p in inspect.signature(init).parameters.values():
             takes = p.kind is p.KEYWORD_ONLY and p.default is not p.empty
-            if takes and p.name not in names and p.name not in fixed:
-                names.append(p.name)
-    return tuple(names)
+            if takes and p.name not in found and p.name not in fixed:
+                found[p.name] = p.default
+    return found

@@ -55,6 +55,26 @@ def _doc(obj: Any) -> str:
     return inspect.cleandoc(obj.__doc__ or "")
 
 
+def _plant_options_table() -> str:
+    from concic.plants import PLANT_KINDS, plant_option_defaults
+
+    lines = ["| plant | options (default) |", "|---|---|"]
+    for kind in PLANT_KINDS:
+        shown = []
+        for name, default in plant_option_defaults(kind).items():
+            if default is None:
+                value = "(none)"
+            elif isinstance(default, bool):
+                value = "true" if default else "false"
+            elif isinstance(default, str):
+                value = f'"{default}"'
+            else:
+                value = repr(default)
+            shown.append(f"`{name}` {_cell(value)}")
+        lines.append(f"| `{kind}` | " + ", ".join(shown) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def scenarios_md() -> str:
     top = {k: v for k, v in sc.TOP_FIELDS.items()}
     out = [
@@ -106,6 +126,16 @@ def scenarios_md() -> str:
                 "curve (V^2 kappa <= mu g).\n"
             )
     out += [
+        "\n## `[plant_options]`\n\n",
+        "Keyword options of the plant, per `plant` kind, with their defaults; any other is "
+        "refused by name. `integrator`: an analytical plant's scheme, by default its compiled "
+        'one (`"rk4"`; `"zoh"` for the linear plants), or `"solve_ivp"` (then `method`, '
+        "`rtol` and `atol` apply). `steer_lag = false` drops the vehicle's steering lag. "
+        "`compiled_loop`: MuJoCo's compiled step loop, by default where libmujoco loads; "
+        "`false` steps it in Python (the same numbers, slower). `tyre` takes an object from "
+        "Python (`concic.plants.mujoco.tyres.TyreModel`, `concic.dynamics.nonlinear."
+        "TyreOptions`), not a file value.\n\n",
+        _plant_options_table(),
         "\n## `[path]`: shapes\n\n",
         '`shape = "<name>"` and the shape\'s fields. Every shape starts at the origin heading '
         "along +X (the figure-eight at 45 deg). Sizes are bounded so that a path costs "
