@@ -446,3 +446,6 @@ def test_batch_time_limit_stops_a_hung_run_without_blocking_the_others(
     summaries = json.loads(capsys.readouterr().out)
     assert [s["status"] for s in summaries] == ["timeout", "completed"]
     assert "wall-time limit of 20 s" in summaries[0]["reason"]
+    # the run that left no summary of its own is still named by its controller and plant
+    assert summaries[0]["controller"] == "_standin:HangingController"
+    assert summaries[0]["plant"] == summaries[1]["plant"] == "kinematic"

@@ -105,9 +105,9 @@ def run_batch(
     from concic.run.scenario import load_scenario
 
     runs = [(p, c) for p in paths for c in (controllers or [None])]
-    for path, controller in runs:
-        # refuse before anything runs
-        load_scenario(path, overrides, plant=plant, controller=controller)
+    # refuse before anything runs; a run that leaves no summary of its own is still named
+    # by its controller and plant in the table
+    loaded = [load_scenario(p, overrides, plant=plant, controller=c) for p, c in runs]
     if jobs is not None and jobs < 1:
         raise InputError("--jobs", "N", f"must be an integer >= 1, got {jobs}")
     workers = None if scheduler is not None else min(jobs or os.cpu_count() or 1, len(runs))
@@ -118,12 +118,14 @@ def run_batch(
     summaries: dict[str, dict[str, Any]] = {}
 
     def keep(outcome: Any) -> bool:
-        path = runs[int(outcome.key.split("-")[1])][0]
+        i = int(outcome.key.split("-")[1])
         if isinstance(outcome.value, dict):  # ok, or interrupted with its summary
             summaries[outcome.key] = outcome.value
         else:
             summaries[outcome.key] = {
-                "scenario": path,
+                "scenario": runs[i][0],
+                "controller": loaded[i].controller.name,
+                "plant": loaded[i].plant,
                 "status": outcome.status,
                 "reason": str(outcome.value),
             }
