@@ -205,6 +205,16 @@ def test_set_overrides_are_typed_and_nested(tmp_path: Path) -> None:
     assert info.value.field == "simulation.physics_dt_s"
 
 
+def test_setting_a_vehicle_file_replaces_the_preset_and_back(tmp_path: Path) -> None:
+    vehicle = tmp_path / "agv.toml"
+    vehicle.write_text('base = "concic3"\nmass_kg = 600.0\n')
+    path = write(tmp_path, BASE)  # a preset
+    from_file = load_scenario(path, (f"vehicle.file={vehicle}",))
+    assert from_file.vehicle.mass_kg == 600.0 and from_file.vehicle_spec.preset is None
+    back = load_scenario(path, (f"vehicle.file={vehicle}", "vehicle.preset=tricycle"))
+    assert back.vehicle == PRESETS["tricycle"] and back.vehicle_spec.file is None
+
+
 def test_apply_overrides_does_not_touch_its_input() -> None:
     data = copy.deepcopy(BASE)
     out = apply_overrides(data, ["speed.speed_mps=2"])

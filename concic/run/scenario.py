@@ -687,7 +687,13 @@ def apply_overrides(data: dict[str, Any], overrides: Sequence[str]) -> dict[str,
                 raise InputError("--set", key, f"{'.'.join(parents[: i + 1])} is not a table")
             node = child
         node[leaf] = value
+        # a vehicle is a preset or a file: setting one replaces the other
+        if parents == ["vehicle"] and leaf in _VEHICLE_SOURCES:
+            node.pop(_VEHICLE_SOURCES[leaf], None)
     return data
+
+
+_VEHICLE_SOURCES = {"preset": "file", "file": "preset"}
 
 
 def scenario_from_mapping(
