@@ -380,3 +380,11 @@ def test_a_mujoco_gl_that_mujoco_refuses_is_one_line_and_exit_2(tmp_path: Path) 
     assert len(lines) == 1 and "MUJOCO_GL" in lines[0] and "no-such-backend" in lines[0]
     assert "Traceback" not in done.stderr
     assert not (tmp_path / "runs").exists() or not any((tmp_path / "runs").rglob("*"))
+
+
+def test_the_report_prints_a_metre_as_1000_mm_not_in_exponent_form():
+    from concic.cli.commands import run as run_command
+
+    fmt = run_command._fmt
+    assert fmt(1.0, " mm", 1e3) == "1000 mm" and fmt(0.0132, " mm", 1e3) == "13.2 mm"
+    assert fmt(2.7449) == "2.74" and fmt(7.91e-15) == "7.91e-15" and fmt(None) == "never"

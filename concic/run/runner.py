@@ -445,7 +445,7 @@ def end_status(loop: Any) -> tuple[str, str]:
     t_stop = loop.state.time_s
     if loop.stop_reason == "max_offset":
         return "left_path", (
-            f"|offset| {abs(loop.errors.offset_m):.3g} m exceeded max_offset_m "
+            f"|offset| {abs(loop.errors.offset_m):.6g} m exceeded max_offset_m "
             f"{loop.max_offset_m:g} m at t = {t_stop:.3f} s"
         )
     if loop.stop_reason == "path_end":

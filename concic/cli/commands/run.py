@@ -12,6 +12,7 @@ readable recording and a summary saying when and why.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from typing import Any
 
@@ -166,7 +167,12 @@ def _fmt(
 ) -> str:
     if value is None:
         return none
-    return f"{value * scale:.{digits}g}{unit}"
+    x = value * scale
+    # ``digits`` significant digits, without an exponent for what fits in six plain digits
+    # ("1e+03 mm" for a metre)
+    if 1.0 <= abs(x) < 1e6:
+        return f"{round(x, max(0, digits - 1 - math.floor(math.log10(abs(x))))):g}{unit}"
+    return f"{x:.{digits}g}{unit}"
 
 
 def _progress(completion: float) -> str:
