@@ -388,3 +388,18 @@ def test_the_report_prints_a_metre_as_1000_mm_not_in_exponent_form():
     fmt = run_command._fmt
     assert fmt(1.0, " mm", 1e3) == "1000 mm" and fmt(0.0132, " mm", 1e3) == "13.2 mm"
     assert fmt(2.7449) == "2.74" and fmt(7.91e-15) == "7.91e-15" and fmt(None) == "never"
+
+
+def test_a_failed_runs_report_says_n_a_for_its_tracking_metrics():
+    from concic.cli.commands.run import format_summary
+    from concic.core.resources import scenarios_dir
+    from concic.run.metrics import TRACKING_METRICS
+    from concic.run.runner import run_scenario
+    from concic.run.scenario import load_scenario
+
+    overrides = ("plant=kinematic", "simulation.duration_s=0.5")
+    summary = dict(run_scenario(load_scenario(scenarios_dir() / "circle.toml", overrides)).summary)
+    # what summarize leaves of a failed run: its tracking metrics null
+    summary.update(status="diverged", **dict.fromkeys(TRACKING_METRICS))
+    text = format_summary(summary)
+    assert "rms n/a" in text and "never" not in text.split("settling")[0]

@@ -190,20 +190,21 @@ def _effort(s: dict[str, Any]) -> str:
 
 
 def format_summary(s: dict[str, Any]) -> str:
-    """The summary as a few human lines."""
+    """The summary as a few human lines (a failed run's tracking metrics are n/a)."""
+    deg = 57.29577951308232
     return "\n".join(
         [
             f"{s['scenario']}: {s['controller']} on {s['plant']} ({s['vehicle']}): "
             f"{s['status']}, {s['reason']}",
-            f"  offset      rms {_fmt(s['rms_offset_m'], ' mm', 1e3)}, "
-            f"max {_fmt(s['max_abs_offset_m'], ' mm', 1e3)}, "
+            f"  offset      rms {_fmt(s['rms_offset_m'], ' mm', 1e3, none='n/a')}, "
+            f"max {_fmt(s['max_abs_offset_m'], ' mm', 1e3, none='n/a')}, "
             f"settling to 2 cm {_fmt(s['settling_time_2cm_s'], ' s')}, "
             # overshoot is undefined (None) for a run that starts on the path
             f"overshoot {_fmt(s['overshoot_m'], ' mm', 1e3, none='n/a (started on the path)')}",
-            f"  heading     rms {_fmt(s['rms_heading_error_rad'], ' deg', 57.29577951308232)}, "
-            f"max {_fmt(s['max_abs_heading_error_rad'], ' deg', 57.29577951308232)}",
+            f"  heading     rms {_fmt(s['rms_heading_error_rad'], ' deg', deg, none='n/a')}, "
+            f"max {_fmt(s['max_abs_heading_error_rad'], ' deg', deg, none='n/a')}",
             f"  effort      {_effort(s)}, "
-            f"max lateral accel {_fmt(s['max_abs_lateral_accel_mps2'], ' m/s^2')}",
+            f"max lateral accel {_fmt(s['max_abs_lateral_accel_mps2'], ' m/s^2', none='n/a')}",
             f"  progress    {_progress(s['path_completion'])} in "
             f"{s['end_time_s']:.2f} s simulated, {s['wall_time_s']:.2f} s wall "
             f"(real-time factor {_fmt(s['real_time_factor'], digits=3, none='n/a')})",
