@@ -244,6 +244,37 @@ def test_an_observer_that_needs_every_step_gets_every_step():
     assert sensor.steps == 100
 
 
+class _Records:
+    """Takes blocks only: every step's record, compiled or not."""
+
+    def on_reset(self, loop, observation) -> None:
+        self.rows = []
+
+    def on_block(self, loop, block) -> None:
+        self.rows.extend(block.record[: block.steps].tolist())
+
+
+@pytest.mark.parametrize(
+    "overrides", [(), ("disturbances.offset_noise_std_m=0.0", "disturbances.side_wind_n=1e-9")]
+)
+def test_an_observer_that_takes_blocks_only_sees_every_step_compiled_or_not(overrides):
+    """The same records from compiled blocks and, where the loop takes Python steps (a side
+    wind of 1e-9 N), from blocks of one; the step's time, errors and command."""
+    base = ("plant=nonlinear3", "simulation.duration_s=1", *overrides)
+    scenario = load_scenario(scenarios_dir() / "circle.toml", base)
+    seen = []
+    for compiled in (True, False):
+        records = _Records()
+        loop, run = build_loop(scenario, observers=(records,), compiled_steps=compiled)
+        result = simulate(scenario, built=(loop, run))
+        seen.append(np.array(records.rows))
+    fast, slow = seen
+    assert fast.shape == slow.shape == (100, 9)
+    assert np.array_equal(fast, slow)
+    np.testing.assert_array_equal(fast[:, 0], result.control_time_s[1:].tolist() + [1.0])
+    np.testing.assert_array_equal(fast[:, 6], result.front_steer_cmd_rad[1::10])
+
+
 def test_an_observer_added_after_the_reset_that_needs_every_step_gets_every_step():
     scenario = load_scenario(
         scenarios_dir() / "circle.toml", ("plant=nonlinear3", "simulation.duration_s=1")

@@ -250,6 +250,7 @@ class ClosedLoop:
         self._disturbance = disturbance
         self._observers: list[Any] = []
         self._step_hooks: list[Callable[[ClosedLoop, StepResult], None]] = []
+        self._block_hooks: list[Callable[[ClosedLoop, Any], None]] = []
         self._compiled: Any = None
         for observer in observers:
             self.add_observer(observer)
@@ -284,6 +285,8 @@ class ClosedLoop:
             self._step_hooks.append(hook)
             if self._compiled is not None and not _takes_blocks(observer):
                 self._compiled, self.compiled_reason = None, _EVERY_STEP
+        elif hasattr(observer, "on_block"):  # blocks only: a Python step is a block of one
+            self._block_hooks.append(observer.on_block)
 
     def reset(self, seed: int | None = None) -> Observation:
         """Start over at t = 0; ``seed`` reseeds a controller or sensor that takes one.
@@ -348,6 +351,12 @@ class ClosedLoop:
         )
         for hook in self._step_hooks:
             hook(self, result)
+        if self._block_hooks:
+            from concic.run.compiled_loop import one_step_block
+
+            block = one_step_block(result, self._rows, len(self.signal_names))
+            for hook in self._block_hooks:
+                hook(self, block)
         return result
 
     def advance(self, max_steps: int | None = None) -> int:

@@ -206,7 +206,8 @@ def analytic_block(
 class StepBlock:
     """Control steps ``first_step`` .. ``first_step + steps - 1`` (0-based) run as a block.
 
-    ``rows``: their physics rows (steps x steps_per_control, the plant's signal layout);
+    ``rows``: their physics rows (steps x steps_per_control, the plant's signal layout; none
+    for a Python step of a loop without ``physics_rows``, ``one_step_block``);
     ``record``: per step, at its end, the time, arc length, offset, heading error,
     curvature and path heading, then the command held during it (front, rear, speed;
     ``R_*`` columns). Views of the loop's buffers: the next block overwrites them.
@@ -239,6 +240,28 @@ class StepBlock:
             float(r[R_CURVATURE]),
             float(r[R_PATH_HEADING]),
         )
+
+
+def one_step_block(result, rows: np.ndarray | None, n_signals: int) -> StepBlock:
+    """A Python step (``StepResult``) as a block of one, for observers that take blocks only:
+    its physics rows (none without ``physics_rows``) and its record (a command without
+    steer angles or speed, a ``WheelSpeedCommand``, records NaN there)."""
+    record = np.full((1, N_RECORD), np.nan)
+    e = result.errors
+    record[0, :R_FRONT] = (
+        result.observation.time_s,
+        e.s_m,
+        e.offset_m,
+        e.heading_error_rad,
+        e.curvature_per_m,
+        e.path_heading_rad,
+    )
+    cmd = result.command
+    if isinstance(cmd, SteerCommand):
+        speed = np.nan if cmd.speed_mps is None else cmd.speed_mps
+        record[0, R_FRONT:] = (cmd.front_steer_rad, cmd.rear_steer_rad, speed)
+    held = np.empty((0, n_signals)) if rows is None else rows
+    return StepBlock(result.step - 1, 1, held, record)
 
 
 BLOCK_STEPS = 200  # control steps per block at most: 2 s of a 100 Hz loop
