@@ -271,7 +271,7 @@ def test_an_observer_that_takes_blocks_only_sees_every_step_compiled_or_not(over
     fast, slow = seen
     assert fast.shape == slow.shape == (100, 9)
     assert np.array_equal(fast, slow)
-    np.testing.assert_array_equal(fast[:, 0], result.control_time_s[1:].tolist() + [1.0])
+    np.testing.assert_array_equal(fast[:, 0], [*result.control_time_s[1:].tolist(), 1.0])
     np.testing.assert_array_equal(fast[:, 6], result.front_steer_cmd_rad[1::10])
 
 
