@@ -42,9 +42,13 @@ ARRAYS = (
 
 
 class _Blocks:
-    """Counts the compiled blocks a loop ran."""
+    """Counts the compiled blocks a loop ran (with on_step too, it is not handed the Python
+    steps as blocks of one)."""
 
     count = 0
+
+    def on_step(self, loop, result) -> None:
+        pass
 
     def on_block(self, loop, block) -> None:
         self.count += 1
