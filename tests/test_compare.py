@@ -430,3 +430,16 @@ def test_cli_default_sim_is_mujoco(tmp_path, capsys):
     assert data["sim"] == "mujoco"
     assert data["adequate_models"] == ["linear3"]
     assert abs(data["models"]["linear3"]["yaw_rate_steady_rel_err"]) <= 0.03
+
+
+def test_a_signal_that_never_moves_has_no_relative_error_and_no_crash():
+    """A straight, steady log: the simulated and model signals are all zero, so there is no
+    scale to divide by (it was a ZeroDivisionError in concic validate)."""
+    from concic.analysis.compare import Manoeuvre, output_metrics
+
+    t = np.linspace(0.0, 2.0, 201)
+    zero = np.zeros_like(t)
+    m = Manoeuvre("step", "front", 0.0, speed_mps=1.0, start_s=0.1, duration_s=2.0)
+    out = output_metrics(m, t, zero, zero, scale_ref=0.0)
+    assert out["rms_error"] == 0.0 and out["rms_over_scale"] is None
+    assert out["steady_err_over_scale"] is None

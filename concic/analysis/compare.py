@@ -566,9 +566,12 @@ def output_metrics(
     if scale_ref is not None:
         floor = SIGNIFICANCE * scale_ref
         out["reference_scale"] = scale_ref
-        out["rms_over_scale"] = rms / max(peak_sim, floor)
+        # a signal that never moves in either (a straight, steady log): nothing to scale by,
+        # no relative error to state
+        scale = max(peak_sim, floor)
+        out["rms_over_scale"] = rms / scale if scale > 0 else None
         out["steady_err_over_scale"] = (
-            None if ss_sim is None else (ss_model - ss_sim) / max(abs(ss_sim), floor)
+            None if ss_sim is None or scale <= 0 else (ss_model - ss_sim) / max(abs(ss_sim), floor)
         )
     return out
 
