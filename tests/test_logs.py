@@ -447,3 +447,25 @@ def test_missing_topic_map_and_missing_ros_extra(tmp_path, capsys, monkeypatch):
     monkeypatch.setitem(sys.modules, "mcap_ros2.decoder", None)  # as if not installed
     err = refused(capsys, identify_argv(data, "--topic-map", str(topic_map)), tmp_path / "out")
     assert "concic[ros]" in err
+
+
+def test_a_spreadsheets_csv_forms_read_as_the_plain_one(tmp_path):
+    """A byte-order mark ("CSV UTF-8"), '#' comment lines and blank lines (one at the end
+    too) give the same log as the plain file; a bad cell is still named by its file row."""
+    plain = write_csv(tmp_path / "plain.csv", signals())
+    lines = plain.read_text().splitlines()
+    odd = tmp_path / "odd.csv"
+    text = "\n".join(["# logged by hand", lines[0], *lines[1:50], "", *lines[50:]]) + "\n\n"
+    odd.write_bytes(b"\xef\xbb\xbf" + text.encode())
+    want, got = load_log(plain), load_log(odd)
+    assert np.array_equal(want.time_s, got.time_s)
+    for name in want.columns:
+        assert np.array_equal(want[name], got[name]), name
+    # the 11th data row sits on file row 13 here (a comment and the header above it)
+    bad = text.splitlines()
+    cells = bad[12].split(",")
+    cells[list(signals()).index("speed_mps")] = "fast"
+    bad[12] = ",".join(cells)
+    odd.write_text("\n".join(bad) + "\n")
+    with pytest.raises(InputError, match="row 13: not a number"):
+        load_log(odd)

@@ -162,10 +162,21 @@ def read_csv(path: Path) -> Raw:
     """The documented CSV layout: a header, one row per sample; other columns are ignored."""
     source = str(path)
     try:
-        with path.open(newline="") as fh:
-            rows = list(csv.reader(fh))
+        # utf-8-sig: a spreadsheet's "CSV UTF-8" starts with a byte-order mark, which would
+        # otherwise become part of the first column's name
+        with path.open(newline="", encoding="utf-8-sig") as fh:
+            lines = list(csv.reader(fh))
     except (OSError, UnicodeDecodeError) as err:
         raise InputError(source, "file", f"cannot be read ({err})") from None
+    # blank lines (a trailing newline too many) and '#' comment lines carry no sample; the
+    # row numbers in refusals stay the file's
+    numbered = [
+        (k + 1, row)
+        for k, row in enumerate(lines)
+        if any(cell.strip() for cell in row) and not row[0].lstrip().startswith("#")
+    ]
+    line_of = [k for k, _ in numbered]
+    rows = [row for _, row in numbered]
     if not rows:
         raise InputError(source, "header", "empty file: the first row must name the columns")
     header = [h.strip() for h in rows[0]]
@@ -183,7 +194,8 @@ def read_csv(path: Path) -> Raw:
             try:
                 data[c][k] = float(cell)
             except ValueError:
-                raise InputError(source, c, f"row {k + 2}: not a number ({cell!r})") from None
+                line = line_of[k + 1]
+                raise InputError(source, c, f"row {line}: not a number ({cell!r})") from None
     t = data.pop("time_s")
     return {c: (t, v) for c, v in data.items()}
 
@@ -327,7 +339,9 @@ def check_log(
         if back.size:
             k = int(back[0]) + 1
             raise InputError(
-                source, "time_s", f"not increasing at sample {k} ({t[k - 1]!r} then {t[k]!r} s)"
+                source,
+                "time_s",
+                f"not increasing at sample {k} ({float(t[k - 1])!r} then {float(t[k])!r} s)",
             )
         limit = ANGLE_LIMIT_RAD.get(col)
         if limit is not None and np.max(np.abs(v)) > limit:
