@@ -168,6 +168,19 @@ def test_roll_stiffness_must_exceed_gravity_moment():
     v.replace(roll_stiffness_nm_per_rad=gravity_moment * 1.01)  # just above is a valid vehicle
 
 
+def test_roll_inertia_about_the_roll_axis_must_exceed_the_sprung_mass_share():
+    """I_x about the roll axis = the sprung body's own inertia + M_s h^2 (parallel axes)."""
+    v = PRESETS["car_us"]
+    about_axis = v.sprung_mass_kg * v.roll_arm_m**2
+    with pytest.raises(InputError) as err:
+        v.replace(roll_inertia_kgm2=about_axis)
+    assert err.value.field == "roll_inertia_kgm2" and "M_s h^2" in err.value.message
+    v.replace(roll_inertia_kgm2=about_axis * 1.01)  # just above is a valid vehicle
+    # a higher roll centre arm makes the preset's own inertia too small
+    with pytest.raises(InputError):
+        PRESETS["concic3"].replace(cg_height_m=1.5, roll_arm_m=1.2, roll_stiffness_nm_per_rad=3e3)
+
+
 def test_overrides_are_validated():
     with pytest.raises(InputError) as err:
         resolve_vehicle("concic3", {"mass_kg": -1.0})

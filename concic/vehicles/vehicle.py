@@ -438,6 +438,16 @@ def check_vehicle(vehicle: Vehicle, source: str) -> None:
             f"must exceed M_s*g*h = {gravity_moment:.6g} N m/rad or the body rolls over, "
             f"got {vehicle.roll_stiffness_nm_per_rad!r}",
         )
+    about_axis = vehicle.sprung_mass_kg * vehicle.roll_arm_m**2
+    if vehicle.roll_inertia_kgm2 <= about_axis:
+        # I_x is about the roll axis (4.4): the sprung body's own inertia about its CG plus
+        # M_s h^2, so it exceeds M_s h^2; below it the 3-DOF models go unstable on their own
+        raise InputError(
+            source,
+            "roll_inertia_kgm2",
+            f"must exceed M_s h^2 = {about_axis:.6g} kg m^2 (the inertia about the roll axis "
+            f"holds the sprung mass's own), got {vehicle.roll_inertia_kgm2!r}",
+        )
     if vehicle.max_speed_mps < vehicle.nominal_speed_mps:
         raise InputError(
             source,
