@@ -176,9 +176,10 @@ def vehicles_md() -> str:
         "## Fields\n\n",
         field_table(vehicle_fields()),
         "\nAlso checked: `sprung_mass_kg <= mass_kg`, `roll_stiffness_nm_per_rad > "
-        "sprung_mass_kg g roll_arm_m` (or the body rolls over), `max_speed_mps >= "
-        "nominal_speed_mps`. The MuJoCo plant further needs the yaw and roll inertia to "
-        "exceed the share of its wheel parts.\n",
+        "sprung_mass_kg g roll_arm_m` (or the body rolls over), `roll_inertia_kgm2 > "
+        "sprung_mass_kg roll_arm_m^2` (the inertia about the roll axis holds the sprung "
+        "mass's own), `max_speed_mps >= nominal_speed_mps`. The MuJoCo plant further needs "
+        "the yaw inertia to exceed the share of its wheel parts.\n",
         "\n## Presets\n\n| name | layout | mass_kg | wheelbase_m | note |\n|---|---|---|---|---|\n",
     ]
     for name, v in PRESETS.items():
