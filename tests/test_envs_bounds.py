@@ -180,3 +180,14 @@ def test_an_initial_offset_outside_the_episode_limit_is_refused_in_one_line() ->
 
     with pytest.raises(InputError, match=r"initial\.offset_m: must be inside"):
         PathTrackingEnv("circle", ("plant=kinematic",), max_offset_m=0.05)
+
+
+def test_a_non_finite_action_is_refused_by_name_not_taken_for_divergence() -> None:
+    from concic.core.errors import InputError
+
+    env = PathTrackingEnv("circle", ("plant=kinematic", "simulation.duration_s=1.0"))
+    env.reset(seed=0)
+    with pytest.raises(InputError, match=r"action: value: must be finite"):
+        env.step(np.array([np.nan, 0.0], dtype=np.float32))
+    obs, *_ = env.step(np.array([0.0, 0.0], dtype=np.float32))  # the episode goes on
+    assert np.all(np.isfinite(obs))

@@ -171,6 +171,8 @@ class PathTrackingTask:
         a = np.clip(np.asarray(action, dtype=float).reshape(-1), -1.0, 1.0)
         if a.shape != (self.action_size,):
             raise InputError("action", "shape", f"must be ({self.action_size},), got {a.shape}")
+        if not np.all(np.isfinite(a)):  # a NaN would reach the plant and read as divergence
+            raise InputError("action", "value", f"must be finite numbers, got {a.tolist()}")
         lim = self.vehicle.max_steer_rad
         rear = float(a[1]) * lim if self.rear else 0.0
         if self.speed_command:
