@@ -156,6 +156,18 @@ def test_a_spinning_car_is_clipped_and_reported_not_hidden() -> None:
     assert obs[j] == math.copysign(env.observation_space.high[j], raw)
 
 
+def test_check_env_passes_on_a_straight_path_too() -> None:
+    """A straight path's curvature is 0 throughout: its bound must still give the box a
+    width (gymnasium warns on a degenerate one)."""
+    from gymnasium.utils.env_checker import check_env
+
+    env = PathTrackingEnv("straight_lateral_pulse", ("plant=kinematic", "simulation.duration_s=1"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env, skip_render_check=True)
+    assert np.all(env.observation_space.high > env.observation_space.low)
+
+
 def test_check_env_passes_with_warnings_as_errors() -> None:
     from gymnasium.utils.env_checker import check_env
 

@@ -31,7 +31,8 @@ wheelbase:
 - preview curvature: the path's largest |kappa| (the path interpolates its
   curvature linearly between nodes and gives 0 beyond an open path's ends, so
   the largest node value is the bound, widened by 1e-9 of itself for the
-  interpolation's rounding: (1 - u) k + u k can exceed k by an ulp).
+  interpolation's rounding: (1 - u) k + u k can exceed k by an ulp); a straight
+  path's, whose curvature is 0 throughout, 1e-6 1/m, so the box is not degenerate.
 
 Gaussian noise and tyre slip can exceed these; the task then clips the value
 to its bound and reports the unclipped one (``info["clipped"]``), so an
@@ -100,7 +101,14 @@ def observation_high(
     return np.array(head + [max_curvature_per_m] * len(preview_m), dtype=float)
 
 
+# a straight path's curvature bound: any width holds its zeros, and a box of zero width is
+# degenerate (gymnasium's checker warns on it)
+STRAIGHT_CURVATURE_BOUND_PER_M = 1e-6
+
+
 def path_max_curvature(path) -> float:
     """The largest |kappa| the path gives anywhere (its nodes: kappa is linear between them),
-    plus the interpolation's rounding."""
-    return float(np.max(np.abs(path.curvature_per_m))) * (1.0 + CURVATURE_ROUNDING)
+    plus the interpolation's rounding; ``STRAIGHT_CURVATURE_BOUND_PER_M`` for a straight
+    path."""
+    largest = float(np.max(np.abs(path.curvature_per_m))) * (1.0 + CURVATURE_ROUNDING)
+    return max(largest, STRAIGHT_CURVATURE_BOUND_PER_M)
