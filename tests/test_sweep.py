@@ -385,7 +385,9 @@ def test_ctrl_c_stops_the_sweep_cleanly_and_keeps_the_rows(tmp_path: Path) -> No
     from concic.run import results_table
 
     base_file(tmp_path, duration=3.0)
-    offsets = ", ".join(f"{0.01 * i:.2f}" for i in range(1, 21))
+    # enough runs that the first rows are on disk long before the last run ends, however
+    # fast the runs have become
+    offsets = ", ".join(f"{0.005 * i:.3f}" for i in range(1, 101))
     sweep = write(
         tmp_path, f'scenario = "base.toml"\n[parameters]\n"initial.offset_m" = [{offsets}]\n'
     )
@@ -410,7 +412,7 @@ def test_ctrl_c_stops_the_sweep_cleanly_and_keeps_the_rows(tmp_path: Path) -> No
     assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
     assert "interrupted" in err
     rows = results_table.read_results(out).to_pylist()
-    assert 1 <= len(rows) < 20
+    assert 1 <= len(rows) < 100
     assert all(r["status"] == "completed" for r in rows)
 
 
