@@ -131,9 +131,7 @@ def end_step(plant_ok, done, status, k, table, closed, loop, obs, out, record, f
     why = close_step(table, closed, loop, obs, out[n_sub - 1], record, front, rear, k + 1)
     if why == BLOCK_NONFINITE:
         return k, why, n_sub, 0
-    if why != BLOCK_LIMIT:
-        return k + 1, why, 0, 0
-    return k + 1, BLOCK_LIMIT, 0, 0
+    return k + 1, why, 0, 0
 
 
 @kernel
@@ -183,16 +181,8 @@ def analytic_block(
         if not abs(abs(buf[b_z + I_VU]) - checked_speed) <= 0.2 * checked_speed:
             return k, BLOCK_PYTHON, 0, 0
         front, rear = law_command(grid, law_rows, law, nodes, weights, table, closed, obs)
-        # AnalyticPlant._set_command for a steer angle per axle and a speed
-        held_front, held_rear = 0.0, 0.0
-        if steers_front:
-            held_front = -steer_limit if front < -steer_limit else min(front, steer_limit)
-        if steers_rear:
-            held_rear = -steer_limit if rear < -steer_limit else min(rear, steer_limit)
-        buf[b_c + rk4.C_DF] = held_front
-        buf[b_c + rk4.C_DR] = held_rear
-        buf[b_c + rk4.C_MODE] = rk4.MODE_SPEED
-        buf[b_c + rk4.C_VREF] = loop[P_SPEED_REF]
+        speed = loop[P_SPEED_REF]
+        rk4.apply_steer_speed(buf, b_c, steers_front, steers_rear, steer_limit, front, rear, speed)
         out = rows[k * n_sub : (k + 1) * n_sub]
         done, status = _analytic_steps(kind, buf, work, out, n_sub)
         ok = status == rk4.STATUS_OK
@@ -273,7 +263,6 @@ class BlockOutcome:
     """What a block left to Python: ``python_step`` (the next step needs ``ClosedLoop.step``)
     or ``error`` (the plant failed or the state is not finite: raise it)."""
 
-    steps: int
     python_step: bool = False
     error: Exception | None = None
 
@@ -350,7 +339,7 @@ class CompiledSteps:
         done, why, failed_steps, status = (int(v) for v in result)
         n_sub = self.n_sub
         block = StepBlock(step_count, done, self.rows[: done * n_sub], self.records[:done])
-        physics = done * n_sub + (failed_steps if why in (BLOCK_PLANT, BLOCK_NONFINITE) else 0)
+        physics = done * n_sub + failed_steps  # a block that ended on a failure took more
         last = None
         if done:
             r = self.records[done - 1]
@@ -361,4 +350,4 @@ class CompiledSteps:
             error = plant.block_failure(status, failed_steps)
         elif why == BLOCK_NONFINITE:
             error = SimulationError(plant.time_s, "non-finite vehicle state")
-        return block, BlockOutcome(done, why == BLOCK_PYTHON, error)
+        return block, BlockOutcome(why == BLOCK_PYTHON, error)

@@ -227,6 +227,23 @@ def combine_stages(state, h, k1, k2, k3, k4):
         state[j] = state[j] + h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
 
 
+@kernel(aot="f8[::1], i8, b1, b1, f8, f8, f8, f8")
+def apply_steer_speed(buf, b_c, steers_front, steers_rear, limit, front, rear, speed):
+    """A steer angle per axle (clipped to the limit; 0 on an axle that does not steer) and a
+    speed reference into the command at ``buf[b_c:]``, as ``AnalyticPlant._set_command``
+    sets them for a ``SteerCommand`` without torques (the compiled closed loop's commands,
+    ``concic.run.compiled_loop``)."""
+    held_front, held_rear = 0.0, 0.0
+    if steers_front:
+        held_front = -limit if front < -limit else min(front, limit)
+    if steers_rear:
+        held_rear = -limit if rear < -limit else min(rear, limit)
+    buf[b_c + C_DF] = held_front
+    buf[b_c + C_DR] = held_rear
+    buf[b_c + C_MODE] = MODE_SPEED
+    buf[b_c + C_VREF] = speed
+
+
 @kernel(aot="f8[::1], f8[:, ::1], f8[:, :], i8")
 def run_interval(buf, work, out, n_steps):
     """``n_steps`` physics steps of ``p[P_NSUB]`` RK4 substeps; returns (steps done, status).
