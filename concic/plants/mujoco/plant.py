@@ -648,6 +648,10 @@ class MujocoPlant:
                 self._steer_act.setdefault(wd.spec.steered, []).append(actuator)
         self._front_act = tuple(self._steer_act.get(Axle.FRONT, ()))
         self._rear_act = tuple(self._steer_act.get(Axle.REAR, ()))
+        # the same, as the compiled closed loop's kernels take them (steer_block)
+        self._act_arrays = tuple(
+            np.array(a, dtype=np.int64) for a in (self._front_act, self._rear_act)
+        )
         self._driven = [i for i, wd in enumerate(self.designs) if wd.spec.driven]
         self._driven_names = tuple(self._wheel_names[i] for i in self._driven)
         ctl = np.zeros(N_C)
@@ -770,11 +774,10 @@ class MujocoPlant:
         compiled loop, a wheel-speed layout)."""
         if not self.compiled_loop or self.vehicle.layout is Layout.DIFFDRIVE:
             return None
-        acts = (np.array(a, dtype=np.int64) for a in (self._front_act, self._rear_act))
         return (
             sys.modules[__name__],
             self._run_args,
-            *acts,
+            *self._act_arrays,
             float(self.vehicle.max_steer_rad),
             bool(self._tyre_forces),
         )
