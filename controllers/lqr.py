@@ -335,8 +335,14 @@ class LqrController:
         """(kappa_state, kappa_input) of the trim; see ``trim_curvatures``."""
         if not self.params.feedforward:
             return 0.0, 0.0
-        behind = 0.0 if self.double_steer else self.vehicle.cg_to_rear_m
-        return trim_curvatures(self.path, observation.errors.s_m, behind, speed_mps * self.lead_s)
+        return trim_curvatures(
+            self.path, observation.errors.s_m, self._trim_lag_m(), speed_mps * self.lead_s
+        )
+
+    def _trim_lag_m(self) -> float:
+        """The trim's lag length behind s: b for a front-steered CG, none for double steer
+        (``trim_curvatures``)."""
+        return 0.0 if self.double_steer else self.vehicle.cg_to_rear_m
 
     def steer(self, observation: Observation) -> np.ndarray:
         """Unclipped steer angles [delta_f(, delta_r)]."""
@@ -350,7 +356,7 @@ class LqrController:
     def compiled_law(self) -> ScheduledSteerLaw | None:
         """This controller's command as data (``concic.controllers.scheduled_law``), for the
         closed loop's compiled control steps; None where a subclass changed how the command
-        is formed (its own law, state or trim), or the path has no node table."""
+        is formed (its own law, state or trim), or before ``reset``."""
         base = LqrController
         kind = type(self)
         overridden = any(
@@ -368,7 +374,7 @@ class LqrController:
             n_inputs=n_in,
             n_states=n_x,
             steer_states=steer_states,
-            trim_lag_m=0.0 if self.double_steer else self.vehicle.cg_to_rear_m,
+            trim_lag_m=self._trim_lag_m(),
             trim_lead_s=self.lead_s,
             feedforward=self.params.feedforward,
             max_steer_rad=self.vehicle.max_steer_rad,

@@ -20,8 +20,7 @@ operation for operation, in the same order, so both give the same bits
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -78,8 +77,6 @@ class ScheduledSteerLaw:
             raise ValueError("a steer law has 1 or 2 inputs and 4 + steer_states states")
 
     def with_steer_offset(self, offset_rad: float) -> ScheduledSteerLaw:
-        from dataclasses import replace
-
         return replace(self, steer_offset_rad=float(offset_rad))
 
     def numbers(self) -> np.ndarray:
@@ -174,8 +171,3 @@ def steer_angles(grid, rows, law, nodes, weights, table, closed, s, state):
     if offset != 0.0:
         front = front + offset
     return front, rear
-
-
-def finite_law(law: ScheduledSteerLaw) -> bool:
-    """Whether every design value is finite (a law the compiled loop can take)."""
-    return bool(np.all(np.isfinite(law.rows)) and math.isfinite(law.max_steer_rad))
