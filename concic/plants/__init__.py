@@ -39,12 +39,13 @@ def make_plant(kind: str, vehicle: Vehicle, physics_dt_s: float = 0.001, **optio
         raise InputError("plant", "kind", f"must be one of {', '.join(PLANT_KINDS)}, got {kind!r}")
     module_name, factory = PLANT_KINDS[kind]
     make = getattr(importlib.import_module(module_name), factory)
-    unknown = sorted(set(options) - set(plant_options(kind)))
+    allowed = plant_options(kind)
+    unknown = sorted(set(options) - set(allowed))
     if unknown:
         raise InputError(
             "plant",
             f"options.{unknown[0]}",
-            f"{kind!r} takes no option {unknown[0]!r}; it takes: {', '.join(plant_options(kind))}",
+            f"{kind!r} takes no option {unknown[0]!r}; it takes: {', '.join(allowed)}",
         )
     return make(vehicle, physics_dt_s, **options)
 
