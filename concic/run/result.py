@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from concic.run.scenario import Scenario
-from concic.run.series import series_columns
+from concic.run.series import flatten, series_blocks
 from concic.vehicles import Layout
 
 STATUSES = ("completed", "left_path", "implausible", "diverged", "error", "timeout", "interrupted")
@@ -74,7 +74,7 @@ class RunResult:
         n_sub = self.steps_per_control
         at_control = np.arange(m) * n_sub  # the physics row of each control instant
         held = np.minimum(at_control + 1, len(self.time_s) - 1)  # first row of each hold
-        return series_columns(
+        blocks = series_blocks(
             self.time_s,
             self.control_time_s,
             self.signals,
@@ -92,6 +92,7 @@ class RunResult:
             ),
             wheel_commands=self.wheel_speed_cmd_radps if self._wheel_commanded() else None,
         )
+        return flatten(blocks)
 
     def _wheel_commanded(self) -> bool:
         return self.scenario.vehicle.layout is Layout.DIFFDRIVE

@@ -3,7 +3,7 @@
 An entity is one row of scalars per time (all its channels at one rate). The
 layout is written once, as blocks (``series_blocks``: ``{entity: (time_s,
 values (rows, channels), channel names)}``), which is what the recorder sends;
-``series_columns`` is the same layout one channel at a time, as ``read_series``
+``flatten(series_blocks(...))`` is the same layout one channel at a time, as ``read_series``
 gives it back.
 """
 
@@ -116,25 +116,6 @@ def flatten(blocks: dict[str, SeriesBlock]) -> dict[str, tuple[np.ndarray, np.nd
         for entity, (times, values, channels) in blocks.items()
         for j, channel in enumerate(channels)
     }
-
-
-def series_columns(
-    t: np.ndarray,
-    tc: np.ndarray,
-    signals: np.ndarray,
-    names: Sequence[str],
-    *,
-    errors: tuple[np.ndarray, ...],
-    control: tuple[np.ndarray, ...],
-    wheel_commands: np.ndarray | None = None,
-) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """``series_blocks`` one channel at a time: ``{"<entity>/<channel>": (time_s, values)}``,
-    the keys ``read_series`` returns."""
-    return flatten(
-        series_blocks(
-            t, tc, signals, names, errors=errors, control=control, wheel_commands=wheel_commands
-        )
-    )
 
 
 def signal_series(
